@@ -1,0 +1,62 @@
+# The two commands a new user needs: `make repro` (set up + run the pipeline) and `make test` (set up + tests).
+SHELL := /bin/bash
+PY ?= python3.11
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+# Thread caps and offline switches: 2-core machines slow down 10-30x when torch and numpy oversubscribe, and
+# nothing here may reach a model hub or phone home.
+export OMP_NUM_THREADS ?= 1
+export MKL_NUM_THREADS ?= 1
+export TOKENIZERS_PARALLELISM ?= false
+export HF_HUB_OFFLINE := 1
+export TRANSFORMERS_OFFLINE := 1
+export HF_DATASETS_OFFLINE := 1
+export DVC_NO_ANALYTICS := 1
+export PREFECT_SERVER_ANALYTICS_ENABLED := false
+export MLFLOW_ENABLE_TELEMETRY := false
+export DO_NOT_TRACK := 1
+export PREFECT_HOME ?= $(CURDIR)/.prefect
+
+.PHONY: setup repro test test-all test-gpu quality format bench mlflow-ui prefect-ui clean
+
+setup: $(STAMP)
+
+# Re-installs only when the lock or the project metadata changes.
+$(STAMP): requirements/lock.txt pyproject.toml
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade "pip>=25" setuptools wheel
+	$(BIN)/python -m pip install -q -c requirements/lock.txt -e ".[dev]"
+	touch $(STAMP)
+
+repro: setup
+	$(BIN)/dvc repro
+
+test: setup
+	$(BIN)/python -m pytest -q
+
+test-all: setup
+	$(BIN)/python -m pytest -q -m "not gpu"
+
+test-gpu: setup
+	$(BIN)/python -m pytest -q -m gpu
+
+quality: setup
+	$(BIN)/ruff check src stages flows tests benchmarks
+	$(BIN)/ruff format --check src stages flows tests benchmarks
+
+format: setup
+	$(BIN)/ruff format src stages flows tests benchmarks
+	$(BIN)/ruff check --fix src stages flows tests benchmarks
+
+bench: setup
+	for b in benchmarks/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+
+mlflow-ui: setup
+	$(BIN)/mlflow ui --host 127.0.0.1 --port 5000 --backend-store-uri "$$($(BIN)/python -m autodrive_p3.tracking)"
+
+prefect-ui: setup
+	$(BIN)/prefect server start --host 127.0.0.1 --port 4200
+
+clean:
+	rm -rf .pytest_cache .ruff_cache

@@ -1,0 +1,29 @@
+"""The ``autodrive-p3`` command line. Subcommands call the same library functions as the DVC stages."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+app = typer.Typer(no_args_is_help=True, add_completion=False, help=__doc__)
+
+
+@app.callback()
+def _main() -> None:
+    """AutoDrive-P3 pipeline tools."""
+
+
+@app.command()
+def profile(path: Path, params: Path = Path("params.yaml")) -> None:
+    """Print `-S key=value` arguments for `dvc exp run` that apply a params profile (validated first)."""
+    from autodrive_p3.profiles import load_profile, overrides
+
+    print(" ".join(f"-S {o}" for o in overrides(load_profile(path, params))))
+
+
+# Subcommand groups (build, score, show, ...) are registered below as the capabilities land.
+
+
+if __name__ == "__main__":
+    app()

@@ -1,0 +1,57 @@
+"""The Prefect flow runs real DVC stages, under Prefect's test harness (a real temporary Prefect server)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+
+import pytest
+from prefect.testing.utilities import prefect_test_harness
+
+from flows.pipeline import dvc_stages, pipeline
+
+
+@pytest.fixture(scope="module")
+def harness():
+    with prefect_test_harness(server_startup_timeout=120):
+        yield
+
+
+@pytest.fixture
+def dvc_repo(tmp_path):
+    def run(*cmd):
+        subprocess.run(cmd, cwd=tmp_path, check=True, capture_output=True)
+
+    run("git", "init", "-q")
+    run(sys.executable, "-m", "dvc", "init", "-q")
+    (tmp_path / "params.yaml").write_text("a:\n  n: 3\n")
+    (tmp_path / "dvc.yaml").write_text(
+        textwrap.dedent(
+            f"""\
+            stages:
+              first:
+                cmd: {sys.executable} -c "open('one.txt','w').write('1')"
+                params: [a.n]
+                outs: [one.txt]
+              second:
+                cmd: {sys.executable} -c "open('two.txt','w').write(open('one.txt').read()+'2')"
+                deps: [one.txt]
+                outs: [two.txt]
+            """
+        )
+    )
+    return tmp_path
+
+
+def test_flow_runs_dvc_stages_in_order(harness, dvc_repo):
+    assert dvc_stages(dvc_repo) == ["first", "second"]
+    assert pipeline(root=str(dvc_repo)) == ["first", "second"]
+    assert (dvc_repo / "two.txt").read_text() == "12"
+    assert (dvc_repo / "dvc.lock").exists()
+
+
+def test_failing_stage_fails_the_flow(harness, dvc_repo):
+    (dvc_repo / "dvc.yaml").write_text(f'stages:\n  bad:\n    cmd: {sys.executable} -c "raise SystemExit(3)"\n')
+    with pytest.raises(RuntimeError, match="dvc repro bad failed"):
+        pipeline(stages=["bad"], root=str(dvc_repo))

@@ -1,0 +1,91 @@
+"""Wiring: dvc.yaml, params.yaml, stage modules and the library agree with each other."""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import importlib
+import re
+from pathlib import Path
+
+import pytest
+import yaml
+
+from autodrive_p3.config import Params, load_params
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _dvc_stages() -> dict:
+    path = ROOT / "dvc.yaml"
+    return (yaml.safe_load(path.read_text()) or {}).get("stages", {}) if path.exists() else {}
+
+
+def _expand(stage: dict) -> list[dict]:
+    """A foreach stage's `do` body, else the stage itself."""
+    return [stage["do"]] if "foreach" in stage else [stage]
+
+
+def _flat_keys(d: dict, prefix: str = "") -> set[str]:
+    keys = set()
+    for k, v in d.items():
+        key = f"{prefix}.{k}" if prefix else k
+        keys.add(key)
+        if isinstance(v, dict):
+            keys |= _flat_keys(v, key)
+    return keys
+
+
+def test_params_keys_named_in_dvc_yaml_exist():
+    params = _flat_keys(yaml.safe_load((ROOT / "params.yaml").read_text()))
+    for name, stage in _dvc_stages().items():
+        for body in _expand(stage):
+            for entry in body.get("params", []):
+                keys = [entry] if isinstance(entry, str) else [k for v in entry.values() for k in (v or [])]
+                for key in keys:
+                    assert key in params, f"dvc.yaml stage {name}: params key {key!r} not in params.yaml"
+
+
+def test_interpolations_in_dvc_yaml_resolve():
+    params = _flat_keys(yaml.safe_load((ROOT / "params.yaml").read_text()))
+    text = (ROOT / "dvc.yaml").read_text() if (ROOT / "dvc.yaml").exists() else ""
+    for ref in re.findall(r"\$\{([^}]+)\}", text):
+        if ref.startswith("item"):
+            continue
+        assert ref.strip() in params, f"dvc.yaml interpolates ${{{ref}}} which params.yaml does not define"
+
+
+def test_every_cmd_module_exists_and_has_main():
+    for name, stage in _dvc_stages().items():
+        for body in _expand(stage):
+            m = re.search(r"python -m (stages\.\w+)", body["cmd"])
+            assert m, f"dvc.yaml stage {name}: cmd should be `python -m stages.<name>`"
+            module = importlib.import_module(m.group(1))
+            assert callable(getattr(module, "main", None)), f"{m.group(1)} has no main()"
+            src = Path(module.__file__).relative_to(ROOT).as_posix()
+            assert src in body.get("deps", []), f"dvc.yaml stage {name}: its own source {src} is not in deps"
+
+
+def test_params_load_into_every_section():
+    params = load_params(ROOT / "params.yaml")
+    for f in dataclasses.fields(Params):
+        assert dataclasses.is_dataclass(getattr(params, f.name))
+
+
+@pytest.mark.parametrize("package", ["src/autodrive_p3"])
+def test_library_never_imports_stages_or_flows(package):
+    for path in (ROOT / package).rglob("*.py"):
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module:
+                names = [node.module]
+            for n in names:
+                assert n.split(".")[0] not in {"stages", "flows"}, f"{path} imports {n}"
+
+
+def test_stage_modules_are_short():
+    for path in (ROOT / "stages").glob("*.py"):
+        assert len(path.read_text().splitlines()) <= 250, f"{path} is long; move logic into the library"

@@ -1,0 +1,81 @@
+"""Strict params loading: every kind of bad input names the file, the section and the key."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import pytest
+import yaml
+
+from autodrive_p3.config import CommonConfig, ConfigError, Params, from_dict, load_params
+
+
+def _write(tmp_path: Path, data) -> Path:
+    p = tmp_path / "params.yaml"
+    p.write_text(yaml.safe_dump(data))
+    return p
+
+
+@pytest.fixture
+def params_dict(repo_root):
+    return yaml.safe_load((repo_root / "params.yaml").read_text())
+
+
+def test_shipped_params_load(repo_root):
+    params = load_params(repo_root / "params.yaml")
+    assert isinstance(params, Params)
+    assert params.common.seed >= 0
+
+
+def test_every_params_section_has_a_dataclass(params_dict):
+    assert set(params_dict) == {f.name for f in dataclasses.fields(Params)}
+
+
+@pytest.mark.parametrize(
+    "mutate, message",
+    [
+        (lambda d: d["common"].update(sedd=1), "common.sedd: unknown key"),  # typo in a key
+        (lambda d: d["common"].pop("seed"), "common.seed: missing key"),  # key left out
+        (lambda d: d["common"].update(seed="zero"), "common.seed: expected an integer"),  # wrong type
+        (lambda d: d["common"].update(seed=True), "common.seed: expected an integer"),  # bool is not an int
+        (lambda d: d["common"].update(seed=-1), "seed must be >= 0"),  # value rejected by __post_init__
+        (lambda d: d.update(nonsense={}), "nonsense: unknown key"),  # unknown section
+        (lambda d: d.pop("tracking"), "tracking: missing key"),  # missing section
+        (lambda d: d.update(common=[1, 2]), "common: expected a mapping"),  # section of the wrong shape
+    ],
+)
+def test_bad_params_raise_naming_file_and_key(tmp_path, params_dict, mutate, message):
+    mutate(params_dict)
+    path = _write(tmp_path, params_dict)
+    with pytest.raises(ConfigError) as e:
+        load_params(path)
+    assert str(path) in str(e.value)
+    assert message in str(e.value)
+
+
+def test_missing_and_malformed_files(tmp_path):
+    with pytest.raises(ConfigError, match="file not found"):
+        load_params(tmp_path / "nope.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("common: [unclosed\n")
+    with pytest.raises(ConfigError, match="not valid YAML"):
+        load_params(bad)
+
+
+def test_float_accepts_yaml_scientific_strings():
+    @dataclasses.dataclass(frozen=True)
+    class C:
+        lr: float
+        sizes: tuple[int, ...]
+
+    c = from_dict(C, {"lr": "1e-6", "sizes": [1, 2]}, "opt")
+    assert c.lr == 1e-6 and c.sizes == (1, 2)
+    with pytest.raises(ConfigError, match=r"opt.sizes\[1\]: expected an integer"):
+        from_dict(C, {"lr": 1, "sizes": [1, "x"]}, "opt")
+
+
+def test_configs_are_frozen():
+    cfg = from_dict(CommonConfig, {"seed": 0, "data_dir": "d", "models_dir": "m", "reports_dir": "r"}, "common")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.seed = 1
