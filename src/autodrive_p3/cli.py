@@ -22,7 +22,12 @@ def profile(path: Path, params: Path = Path("params.yaml")) -> None:
     print(" ".join(f"-S {o}" for o in overrides(load_profile(path, params))))
 
 
-# Subcommand groups (build, score, show, ...) are registered below as the capabilities land.
+build_app = typer.Typer(no_args_is_help=True, help="Build P3 samples from a dataset root.")
+score_app = typer.Typer(no_args_is_help=True, help="Score predictions (nuScenes open loop, NAVSIM PDMS).")
+app.add_typer(build_app, name="build")
+app.add_typer(score_app, name="score")
+
+# Commands are added to these groups (and to `app`) by the modules that own them, below.
 
 
 if __name__ == "__main__":
