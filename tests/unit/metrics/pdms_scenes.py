@@ -24,12 +24,12 @@ def straight(v: float, n: int = 8, dt: float = 0.5, dy: float = 0.0) -> list[lis
     return [[v * dt * (k + 1), dy * (k + 1) / n, 0.0] for k in range(n)]
 
 
-def base_case(v: float = 10.0, token: str = "tok0", **overrides) -> dict:
-    """A valid case: ego at speed v in lane L0, PDM reference and human at constant speed, no objects."""
+def base_case(v: float = 10.0, token: str = "tok0", x: float = 0.0, y: float = Y0, **overrides) -> dict:
+    """A valid case: ego at speed v at (x, y) heading +x, PDM reference and human at constant speed, no objects."""
     case = {
         "schema": "p3-metric-case/1",
         "token": token,
-        "ego": {"x": 0.0, "y": Y0, "heading": 0.0, "vx": v, "vy": 0.0, "ax": 0.0, "ay": 0.0, "tire_angle": 0.0},
+        "ego": {"x": x, "y": y, "heading": 0.0, "vx": v, "vy": 0.0, "ax": 0.0, "ay": 0.0, "tire_angle": 0.0},
         "map": [
             {"id": "RB0", "layer": "ROADBLOCK", "polygon": rect(-60, 90, -3.5, 3.5)},
             {"id": "L0", "layer": "LANE", "polygon": rect(-60, 90, -3.5, 0.0)},
@@ -47,17 +47,17 @@ def base_case(v: float = 10.0, token: str = "tok0", **overrides) -> dict:
         "red_lights": [],
         "pdm_reference": straight(v),
         "human_trajectory": straight(v),
-        "past_human": [[t, v * t, Y0, 0.0, v, 0.0, 0.0, 0.0] for t in (-1.5, -1.0, -0.5, 0.0)],
+        "past_human": [[t, x + v * t, y, 0.0, v, 0.0, 0.0, 0.0] for t in (-1.5, -1.0, -0.5, 0.0)],
     }
     case.update(copy.deepcopy(overrides))
     return case
 
 
-def obj(token: str, x: float, y: float, vx: float = 0.0, kind: str = "VEHICLE", steps=range(51), **kw) -> dict:
-    """An object of size 4.5 x 2 moving at constant velocity vx along +x from (x, y) at step 0."""
+def obj(token: str, x: float, y: float, vx: float = 0.0, kind: str = "VEHICLE", steps=range(51), vy=0.0, **kw):
+    """An object (default 4.5 x 2 m, heading 0) moving at constant velocity (vx, vy) from (x, y) at step 0."""
     length, width = kw.get("length", 4.5), kw.get("width", 2.0)
     heading = kw.get("heading", 0.0)
-    states = [[s, x + vx * 0.1 * s, y, heading, vx, 0.0] for s in steps]
+    states = [[s, x + vx * 0.1 * s, y + vy * 0.1 * s, heading, vx, vy] for s in steps]
     return {"track_token": token, "type": kind, "length": length, "width": width, "height": 1.5, "states": states}
 
 

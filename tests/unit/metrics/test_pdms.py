@@ -1,0 +1,409 @@
+"""NAVSIM PDM scorer: hand-built scenes for every sub-metric at 0 / 0.5 / 1, EP rules, comfort bounds, human filter,
+extended comfort, and invariants over random seeds. Scenes: tests/unit/metrics/pdms_scenes.py (straight road)."""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import numpy as np
+import pytest
+
+from autodrive_p3.metrics import navsim_sim as sim
+from autodrive_p3.metrics import pdms
+from autodrive_p3.metrics.navsim_comfort import comfort_checks_v1, extended_comfort, history_comfort
+from tests.unit.metrics.pdms_scenes import Y0, base_case, obj, random_case, straight
+
+T = 0.5 * np.arange(1, 9)
+BRAKE = np.stack([np.where(T < 2.5, 10 * T - 2 * T**2, 12.5), 0 * T, 0 * T], axis=1)  # 10 m/s -> stop in 12.5 m
+RED_C0 = [{"lane_connector_id": "C0", "steps": list(range(41))}]
+CONE = {"kind": "TRAFFIC_CONE", "length": 0.5, "width": 0.5}
+
+# (id, case, poses, version, expected sub-scores)
+SCENES = [
+    # NC
+    (
+        "parked car ahead: stopped track, at fault",
+        base_case(objects=[obj("a", 20, Y0)]),
+        straight(10),
+        "v2",
+        {"nc": 0.0, "score": 0.0},
+    ),
+    (
+        "traffic cone ahead: static object, NC 0.5",
+        base_case(objects=[obj("a", 20, Y0, **CONE)]),
+        straight(10),
+        "v2",
+        {"nc": 0.5},
+    ),
+    (
+        "slower car ahead: active front collision",
+        base_case(objects=[obj("a", 15, Y0, 2.0)]),
+        straight(10),
+        "v1",
+        {"nc": 0.0, "score": 0.0},
+    ),
+    (
+        "stopped ego rear-ended: not at fault",
+        base_case(0.0, objects=[obj("a", -15, Y0, 8.0)]),
+        straight(0),
+        "v2",
+        {"nc": 1.0, "ttc": 1.0, "score": 1.0},
+    ),
+    (
+        "moving ego rear-ended: not at fault",
+        base_case(5.0, objects=[obj("a", -12, Y0, 15.0)]),
+        straight(5),
+        "v2",
+        {"nc": 1.0},
+    ),
+    (
+        "side-swiped while in one lane: not at fault",
+        base_case(objects=[obj("a", -1, 1.75, 10, vy=-1)]),
+        straight(10),
+        "v2",
+        {"nc": 1.0},
+    ),
+    (
+        "side contact while straddling lanes: at fault",
+        base_case(y=0.0, objects=[obj("a", -1, 3.5, 10, vy=-1)]),
+        straight(10),
+        "v2",
+        {"nc": 0.0},
+    ),
+    # DAC
+    ("veers off the road to the right", base_case(), straight(10, dy=-6), "v1", {"dac": 0.0, "ep": 0.0, "score": 0.0}),
+    (
+        "stays in lane",
+        base_case(),
+        straight(10),
+        "v1",
+        {"nc": 1, "dac": 1, "ddc": 1, "ep": 1, "ttc": 1, "comfort": 1, "score": 1},
+    ),
+    # DDC (v1: reported with weight 0; v2: multiplier)
+    ("oncoming lane at 1.5 m/s: 1.65 m per second", base_case(1.5, y=5.25), straight(1.5), "v2", {"ddc": 1.0}),
+    ("oncoming lane at 3 m/s: 3.3 m per second", base_case(3.0, y=5.25), straight(3.0), "v2", {"ddc": 0.5}),
+    ("oncoming lane at 10 m/s: DDC 0", base_case(10.0, y=5.25), straight(10), "v2", {"ddc": 0.0, "score": 0.0}),
+    (
+        "oncoming lane at 10 m/s: v1 score ignores DDC",
+        base_case(10.0, y=5.25),
+        straight(10),
+        "v1",
+        {"ddc": 0.0, "score": 1.0},
+    ),
+    (
+        "oncoming side of an intersection: counted in v1",
+        base_case(3.0, x=93, y=5.25),
+        straight(3.0),
+        "v1",
+        {"dac": 1.0, "ddc": 0.5},
+    ),
+    (
+        "oncoming side of an intersection: not in v2",
+        base_case(3.0, x=93, y=5.25),
+        straight(3.0),
+        "v2",
+        {"dac": 1.0, "ddc": 1.0},
+    ),
+    # TLC
+    (
+        "enters a red on-route lane connector",
+        base_case(x=60, red_lights=RED_C0),
+        straight(10),
+        "v2",
+        {"tlc": 0.0, "score": 0.0},
+    ),
+    (
+        "light red only before the ego gets there",
+        base_case(x=60, red_lights=[{"lane_connector_id": "C0", "steps": [0, 1, 2, 3, 4, 5]}]),
+        straight(10),
+        "v2",
+        {"tlc": 1.0, "score": 1.0},
+    ),
+    ("red light: v1 has no TLC", base_case(x=60, red_lights=RED_C0), straight(10), "v1", {"score": 1.0}),
+    # TTC
+    (
+        "closing on a slower car: TTC 0 within 5 s (v1)",
+        base_case(objects=[obj("a", 16, Y0, 8.0)]),
+        straight(10),
+        "v1",
+        {"nc": 1.0, "ttc": 0.0, "score": 7 / 12},
+    ),
+    (
+        "closing on a slower car: clear within 4 s (v2)",
+        base_case(objects=[obj("a", 16, Y0, 8.0)]),
+        straight(10),
+        "v2",
+        {"nc": 1.0, "ttc": 1.0},
+    ),
+    (
+        "braking, stops 22 m short of a parked car: projection hits",
+        base_case(objects=[obj("a", 22, Y0)]),
+        BRAKE,
+        "v2",
+        {"nc": 1.0, "ttc": 0.0},
+    ),
+    (
+        "braking, stops well short of a parked car",
+        base_case(objects=[obj("a", 25, Y0)]),
+        BRAKE,
+        "v2",
+        {"nc": 1.0, "ttc": 1.0},
+    ),
+    # LK
+    ("0.4 m off the centreline for 4 s", base_case(y=Y0 + 0.4), straight(10), "v2", {"lk": 1.0}),
+    ("0.7 m off the centreline for 4 s", base_case(y=Y0 + 0.7), straight(10), "v2", {"lk": 0.0, "score": 12 / 14}),
+    (
+        "0.7 m off for 1.8 s, then inside the intersection",
+        base_case(5.0, x=80, y=Y0 + 0.7),
+        straight(5),
+        "v2",
+        {"lk": 1.0},
+    ),
+    # comfort / HC on a hard stop from 10 m/s
+    ("full stop from 10 m/s: uncomfortable (v1)", base_case(), straight(0), "v1", {"comfort": 0.0}),
+    ("full stop from 10 m/s: history comfort 0 (v2)", base_case(), straight(0), "v2", {"hc": 0.0}),
+]
+
+
+@pytest.mark.parametrize("name,case,poses,version,expected", SCENES, ids=[s[0] for s in SCENES])
+def test_scene(name, case, poses, version, expected):
+    got = pdms.score(case, poses, version)
+    assert tuple(got) == pdms.KEYS[version]
+    assert {k: got[k] for k in expected} == pytest.approx(expected)
+
+
+# EP from hand-set sub-scores: (version, pred raw progress, pred multiplicative, ref raw, ref multiplicative, EP)
+EP_CASES = [
+    ("v1", 20.0, 1.0, 40.0, 1.0, 0.5),  # half the reference's progress
+    ("v1", 40.0, 1.0, 20.0, 1.0, 1.0),  # better than the reference: normalised by itself
+    ("v1", 20.0, 0.5, 40.0, 1.0, 0.25),  # v1 masks the numerator by NC*DAC
+    ("v1", 20.0, 1.0, 40.0, 0.0, 1.0),  # a failing reference does not count
+    ("v1", 3.0, 1.0, 4.0, 1.0, 1.0),  # best progress under 5 m: EP 1
+    ("v1", 3.0, 0.0, 4.0, 1.0, 0.0),  # ... but 0 for a failing proposal in v1
+    ("v1", 30.0, 0.0, 40.0, 1.0, 0.0),  # failing proposal above the threshold: masked to 0
+    ("v2", 30.0, 0.0, 40.0, 1.0, 0.75),  # v2 keeps the unmasked numerator
+    ("v2", 3.0, 0.0, 4.0, 1.0, 1.0),  # v2 under 5 m: 1 even when failing
+    ("v2", 60.0, 0.0, 40.0, 1.0, 1.0),  # v2 clips at 1
+    ("v2", 5.0, 1.0, 5.0, 1.0, 1.0),  # exactly 5 m is not above the threshold
+]
+
+
+@pytest.mark.parametrize("version,raw,mult,ref_raw,ref_mult,ep", EP_CASES)
+def test_ep_rules(version, raw, mult, ref_raw, ref_mult, ep):
+    names = pdms.MULTIPLICATIVE[version]
+    sub = {k: np.array([1.0]) for k in pdms.KEYS[version] if k not in ("ep", "score")}
+    sub[names[0]] = np.array([mult])
+    sub["progress"] = np.array([raw])
+    ref = {k: 1.0 for k in names} | {names[0]: ref_mult, "progress": ref_raw}
+    assert pdms._finalise(sub, ref, 0, version)["ep"] == pytest.approx(ep)
+
+
+def test_ep_scenes_and_threshold():
+    slow = base_case(0.0, pdm_reference=straight(1.0))  # the reference creeps ~4 m: under the 5 m threshold
+    assert pdms.score(slow, straight(0.5), "v2")["ep"] == 1.0
+    ref_8m = base_case(0.0, pdm_reference=straight(2.0))  # the reference moves ~8 m, the candidate half of it
+    half = pdms.score(ref_8m, straight(1.0), "v2")["ep"]
+    assert 0.4 < half < 0.6
+    assert pdms.score(ref_8m, straight(3.0), "v2")["ep"] == 1.0  # beats the reference
+
+
+def _states(**cols) -> np.ndarray:
+    s = np.zeros((1, 41, 11))
+    for k, v in cols.items():
+        s[0, :, {"ax": sim.AX, "ay": sim.AY, "h": sim.H}[k]] = v
+    return s
+
+
+_t = np.arange(41) * 0.1
+_alt = (-1.0) ** np.arange(41)
+# checks: lon accel, lat accel, jerk, lon jerk, yaw accel, yaw rate
+COMFORT = [
+    ("lon accel 2.3 inside", _states(ax=2.3), [1, 1, 1, 1, 1, 1]),
+    ("lon accel 2.5 over 2.40", _states(ax=2.5), [0, 1, 1, 1, 1, 1]),
+    ("braking -4.0 inside", _states(ax=-4.0), [1, 1, 1, 1, 1, 1]),
+    ("braking -4.1 under -4.05", _states(ax=-4.1), [0, 1, 1, 1, 1, 1]),
+    ("lat accel 4.8 inside", _states(ay=4.8), [1, 1, 1, 1, 1, 1]),
+    ("lat accel 5.0 over 4.89", _states(ay=5.0), [1, 0, 1, 1, 1, 1]),
+    ("parabolic ax: lon jerk 5.6 over 4.13", _states(ax=1.4 * (_t - 2) ** 2 - 3.5), [1, 1, 1, 0, 1, 1]),
+    ("alternating ay, |a| ramp 7/s: jerk inside", _states(ay=_alt * 7 * _t), [1, 1, 1, 1, 1, 1]),
+    ("alternating ay, |a| ramp 9/s: jerk over 8.37", _states(ay=_alt * 9 * _t), [1, 1, 0, 1, 1, 1]),
+    ("yaw rate 0.9 inside", _states(h=0.9 * _t), [1, 1, 1, 1, 1, 1]),
+    ("yaw rate 1.0 over 0.95", _states(h=1.0 * _t), [1, 1, 1, 1, 1, 0]),
+    (
+        "yaw accel 3 for 0.3 s: over 1.93",
+        _states(h=np.where(_t < 2, 0, 1.5 * np.minimum(_t - 2, 0.3) ** 2 + 0.9 * np.maximum(_t - 2.3, 0))),
+        [1, 1, 1, 1, 0, 1],
+    ),
+]
+
+
+@pytest.mark.parametrize("name,states,expected", COMFORT, ids=[c[0] for c in COMFORT])
+def test_comfort_bounds(name, states, expected):
+    assert comfort_checks_v1(states).astype(int).tolist() == [expected]
+
+
+def test_history_comfort_uses_the_past():
+    case = base_case()
+    assert pdms.score(case, straight(10), "v2")["hc"] == 1.0
+    # the logged past braked at -6 m/s^2: uncomfortable whatever the plan
+    past = [[t, 10 * t, Y0, 0.0, 10.0, 0.0, -6.0 if t < 0 else 0.0, 0.0] for t in (-1.5, -1.0, -0.5, 0.0)]
+    assert pdms.score(base_case(past_human=past), straight(10), "v2")["hc"] == 0.0
+    states = sim.simulate_poses(sim.initial_state(case["ego"]), np.array([straight(10)]))
+    assert history_comfort(np.zeros((0, 11)), states).tolist() == [1.0]
+
+
+# human penalty filter (v2): (id, case, poses, expected without filter, expected with filter)
+HUMAN = [
+    (
+        "human drove off-road too: DAC, DDC, LK flip to 1",
+        base_case(human_trajectory=straight(10, dy=-6)),
+        straight(10, dy=-6),
+        {"dac": 0.0, "ddc": 0.0, "lk": 0.0, "score": 0.0},
+        {"dac": 1.0, "ddc": 1.0, "lk": 1.0, "nc": 1.0, "tlc": 1.0},
+    ),
+    ("clean human: nothing changes", base_case(), straight(10, dy=-6), {"dac": 0.0}, {"dac": 0.0, "score": 0.0}),
+    (
+        "human hit the cone too: 0.5 is not filtered",
+        base_case(objects=[obj("a", 20, Y0, **CONE)]),
+        straight(10),
+        {"nc": 0.5},
+        {"nc": 0.5},
+    ),
+    (
+        "human ran the red light: TLC flips",
+        base_case(x=60, red_lights=RED_C0),
+        straight(10),
+        {"tlc": 0.0},
+        {"tlc": 1.0, "score": 1.0},
+    ),
+    (
+        "synthetic scene: no filter",
+        base_case(scene_type="SYNTHETIC", human_trajectory=straight(10, dy=-6)),
+        straight(10, dy=-6),
+        {"dac": 0.0},
+        {"dac": 0.0, "score": 0.0},
+    ),
+]
+
+
+@pytest.mark.parametrize("name,case,poses,plain,filtered", HUMAN, ids=[h[0] for h in HUMAN])
+def test_human_penalty_filter(name, case, poses, plain, filtered):
+    off = pdms.score(case, poses, "v2")
+    on = pdms.score(case, poses, "v2", human_penalty_filter=True)
+    assert {k: off[k] for k in plain} == pytest.approx(plain)
+    assert {k: on[k] for k in filtered} == pytest.approx(filtered)
+    mult = np.prod([on[k] for k in pdms.MULTIPLICATIVE["v2"]])  # the final score is recomputed (navsim 359c7f7)
+    assert on["score"] == pytest.approx(mult * (5 * on["ep"] + 5 * on["ttc"] + 2 * on["lk"] + 2 * on["hc"]) / 14)
+
+
+def test_human_filter_is_v2_only():
+    with pytest.raises(ValueError, match="v2 only"):
+        pdms.score(base_case(), straight(10), "v1", human_penalty_filter=True)
+
+
+def _arc(v: float, radius: float) -> list[list[float]]:
+    th = v * T / radius
+    return np.stack([radius * np.sin(th), radius * (1 - np.cos(th)), th], axis=1).tolist()
+
+
+def test_extended_comfort_and_aggregation():
+    first = base_case(token="f0", log_name="log", timestamp=100.0)
+    second = base_case(token="f1", x=5.0, log_name="log", timestamp=100.5)
+    other = base_case(token="g0", log_name="other", timestamp=100.5)
+    rows = pdms.score_dataset([first, second, other], {"f0": straight(10), "f1": straight(10), "g0": straight(10)})
+    ec = {r["token"]: r["ec"] for r in rows}
+    assert math.isnan(ec["f0"]) and ec["f1"] == 1.0 and math.isnan(ec["g0"])  # only f1 has a previous frame
+    assert all(r["score"] == 1.0 for r in rows)
+    rows = pdms.score_dataset([first, second], {"f0": straight(10), "f1": _arc(10, 25)})  # f1 swerves
+    f1 = rows[1]
+    assert f1["ec"] == 0.0
+    expected = (5 * f1["ep"] + 5 * f1["ttc"] + 2 * f1["lk"] + 2 * f1["hc"]) / 16  # EC weight kept, value 0
+    assert f1["score"] == pytest.approx(np.prod([f1[k] for k in ("nc", "dac", "ddc", "tlc")]) * expected)
+    agg = pdms.aggregate(rows)
+    assert agg["ec"] == 0.0 and agg["n"] == 2 and agg["score"] == pytest.approx((rows[0]["score"] + f1["score"]) / 2)
+    with pytest.raises(ValueError, match="0.55"):
+        extended_comfort(np.zeros((41, 11)), np.zeros((41, 11)), 1.0)
+
+
+def _literal_lateral(x0, v, kappa):
+    """navsim's lateral LQR written as its 10-step 3x3 matrix products (the slow form), for one proposal."""
+    a_mat, b_vec, g_vec = np.eye(3), np.zeros(3), np.zeros(3)
+    for vk, kk in zip(v, kappa, strict=True):
+        m = np.eye(3)
+        m[0, 1], m[1, 2] = vk * sim.DT, vk * sim.DT / sim.WHEEL_BASE
+        a_mat, b_vec = m @ a_mat, m @ b_vec + np.array([0, 0, sim.DT])
+        g_vec = m @ g_vec + np.array([0, -vk * kk * sim.DT, 0])
+    err = a_mat @ x0 + g_vec
+    err[1:] = np.arctan2(np.sin(err[1:]), np.cos(err[1:]))
+    q = np.diag(sim.Q_LAT)
+    return -(b_vec @ q @ err) / (b_vec @ q @ b_vec + sim.R_LAT)
+
+
+def test_lateral_closed_form_equals_matrix_products():
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        x0 = rng.normal(size=3) * [1.0, 0.3, 0.2]
+        v0, c = rng.uniform(0, 20), rng.uniform(-0.5, 0.3)
+        kappa = rng.normal(size=10) * 0.05
+        v = v0 + c * np.arange(10)
+        sums = sim.KAPPA_WEIGHTS @ kappa
+        got = sim.lateral_command(*x0, v0, c, *sums)
+        assert got == pytest.approx(_literal_lateral(x0, v, kappa), rel=1e-9, abs=1e-12)
+
+
+def test_profile_fit_matches_pseudo_inverse():
+    poses = sim.interpolate_poses(np.zeros(11), sim.relative_to_global(np.zeros(3), random_case(3)[1][None]))
+    vel, curv = sim._fit_profiles(poses)
+    m = 40  # the velocity fit of the reference, with pinv, for one proposal
+    d = np.diff(poses[0, :, :2], axis=0).reshape(-1)
+    a = np.zeros((2 * m, m))
+    for i in range(m):
+        for r, f in ((2 * i, np.cos), (2 * i + 1, np.sin)):
+            a[r, 0] = f(poses[0, i, 2]) * sim.DT
+            a[r, 1 : i + 1] = f(poses[0, i, 2]) * sim.DT**2
+    r_mat = np.zeros((m - 2, m))
+    for i in range(m - 2):
+        r_mat[i, i + 1], r_mat[i, i + 2] = -1, 1
+    x = np.linalg.pinv(a.T @ a + sim.JERK_PENALTY * r_mat.T @ r_mat) @ a.T @ d
+    np.testing.assert_allclose(vel[0], x[0] + np.concatenate([[0], np.cumsum(x[1:] * sim.DT)]), atol=1e-8)
+    assert np.isfinite(curv).all()
+
+
+def test_simulation_tracks_a_constant_speed_reference():
+    init = sim.initial_state(base_case()["ego"])
+    states = sim.simulate_poses(init, np.array([straight(10)]))[0]
+    np.testing.assert_allclose(states[:, sim.X], 10 * 0.1 * np.arange(41), atol=1e-6)
+    np.testing.assert_allclose(states[:, sim.VX], 10.0, atol=1e-6)
+    assert np.all(states[:, sim.VY] == 0) and np.all(states[1:, sim.AY] == 0)  # kinematic bicycle
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_invariants_over_seeds(seed):
+    case, poses = random_case(seed)
+    for version in ("v1", "v2"):
+        got = pdms.score(case, poses, version)
+        assert tuple(got) == pdms.KEYS[version] and all(0.0 <= x <= 1.0 for x in got.values())
+        assert got["nc"] in (0.0, 0.5, 1.0) and got["ddc"] in (0.0, 0.5, 1.0)
+        w = pdms.WEIGHTS[version]
+        mult = np.prod([got[k] for k in pdms.MULTIPLICATIVE[version]])
+        assert got["score"] == pytest.approx(mult * sum(w[k] * got[k] for k in w) / sum(w.values()))
+        # the reference scored as the candidate: EP 1 whenever it passes (v1: 0 when its NC * DAC is 0)
+        ref = pdms.score(case, case["pdm_reference"], version)
+        ref_mult = np.prod([ref[k] for k in pdms.MULTIPLICATIVE["v1"]])
+        assert ref["ep"] == (1.0 if version == "v2" or ref_mult > 0 else 0.0)
+        # batching and caching change nothing; a fresh copy of the case gives the same numbers
+        again = pdms.score_many(case, [poses, case["pdm_reference"]], version)
+        assert again == [pytest.approx(got, abs=1e-9), pytest.approx(ref, abs=1e-9)]
+        assert pdms.score(copy.deepcopy(case), poses, version) == got
+        # with the filter, no sub-score gets worse
+        if version == "v2":
+            filt = pdms.score(case, poses, version, human_penalty_filter=True)
+            assert all(filt[k] >= got[k] for k in got)
+
+
+def test_bad_poses_and_version():
+    with pytest.raises(ValueError, match=r"\(8, 3\)"):
+        pdms.score(base_case(), [[0.0, 0.0]] * 8)
+    with pytest.raises(ValueError, match="version"):
+        pdms.score(base_case(), straight(10), "v3")
