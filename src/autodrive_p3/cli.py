@@ -30,5 +30,37 @@ app.add_typer(score_app, name="score")
 # Commands are added to these groups (and to `app`) by the modules that own them, below.
 
 
+@score_app.command("navsim")
+def score_navsim(
+    cases: Path = typer.Option(..., help="metric cases JSONL (p3-metric-case/1, one per line)"),
+    trajectories: Path = typer.Option(..., help='trajectories JSONL: {"token": ..., "poses": [[x, y, h] x 8], ...}'),
+    version: str = typer.Option("v1", help="v1 (PDMS, navsim v1.1) or v2 (EPDMS, navsim main)"),
+    human_filter: bool = typer.Option(False, "--human-filter", help="v2 human penalty filter"),
+    extended_comfort: bool = typer.Option(False, "--extended-comfort", help="v2 EC between consecutive frames"),
+    workers: int = typer.Option(1, help="parallel worker processes"),
+    out: Path | None = typer.Option(None, help="write the JSON lines here (atomically) instead of stdout"),
+) -> None:
+    """NAVSIM PDM score of every trajectory: one JSON line per trajectory; the dataset means go to stderr."""
+    import json
+    import os
+    import sys
+
+    from autodrive_p3.metrics.pdms import aggregate
+    from autodrive_p3.metrics.pdms_batch import score_files, to_json_line
+
+    if version not in ("v1", "v2"):
+        raise typer.BadParameter(f"--version must be v1 or v2, got {version!r}")
+    rows = score_files(cases, trajectories, version, human_filter, workers, extended_comfort)  # type: ignore[arg-type]
+    text = "".join(to_json_line(r) + "\n" for r in rows)
+    if out is None:
+        sys.stdout.write(text)
+    else:
+        tmp = out.with_name(out.name + ".tmp")
+        tmp.write_text(text)
+        os.replace(tmp, out)
+    numeric = [{k: v for k, v in r.items() if isinstance(v, float)} for r in rows]
+    print(json.dumps(aggregate(numeric)), file=sys.stderr)
+
+
 if __name__ == "__main__":
     app()

@@ -254,7 +254,8 @@ def _human(geom: ng.CaseGeometry) -> dict:
     return geom.memo["human"]
 
 
-def _score_batch(case: dict, poses: np.ndarray, version: Version, human_penalty_filter: bool):
+def score_batch(case: dict, poses: np.ndarray, version: Version, human_penalty_filter: bool = False):
+    """Rows of ``score_many`` and the (N, 41, 11) simulated states (for extended comfort)."""
     if version not in KEYS:
         raise ValueError(f"version must be 'v1' or 'v2', got {version!r}")
     if human_penalty_filter and version != "v2":
@@ -292,12 +293,12 @@ def score(case: dict, poses, version: Version = "v1", human_penalty_filter: bool
     >>> score(case, case["pdm_reference"], "v2")
     {'nc': 1.0, 'dac': 1.0, 'ddc': 1.0, 'tlc': 1.0, 'ep': 1.0, 'ttc': 1.0, 'lk': 1.0, 'hc': 1.0, 'score': 1.0}
     """
-    return _score_batch(case, np.asarray(poses, dtype=np.float64)[None], version, human_penalty_filter)[0][0]
+    return score_batch(case, np.asarray(poses, dtype=np.float64)[None], version, human_penalty_filter)[0][0]
 
 
 def score_many(case: dict, poses: Sequence, version: Version = "v1", human_penalty_filter: bool = False) -> list:
     """Score several trajectories (N, 8, 3) of one case, each against the reference alone (= N ``score`` calls)."""
-    return _score_batch(case, poses, version, human_penalty_filter)[0]
+    return score_batch(case, poses, version, human_penalty_filter)[0]
 
 
 def simulated_states(case: dict, poses) -> np.ndarray:
@@ -314,32 +315,41 @@ def score_dataset(
     (navsim's one-stage mapping). Each row: ``token``, the version's keys, and for v2 ``ec`` (NaN without a
     previous frame) with ``score`` then including EC (weight dropped when NaN), which is what navsim averages.
     """
-    rows, states, meta = [], {}, []
+    cases = list(cases)
+    rows, states = [], {}
     for case in cases:
         token = case["token"]
-        row_list, st = _score_batch(
-            case, np.asarray(poses[token], dtype=np.float64)[None], version, human_penalty_filter
-        )
-        rows.append({"token": token, **row_list[0]})
+        scored, st = score_batch(case, np.asarray(poses[token], dtype=np.float64)[None], version, human_penalty_filter)
+        rows.append({"token": token, **scored[0]})
         states[token] = st[0]
-        meta.append((case.get("log_name"), case.get("timestamp"), case.get("scene_type", "ORIGINAL"), token))
-    if version == "v1":
-        return rows
-    previous: dict[str, tuple[str, float]] = {}
+    if version == "v2":
+        add_extended_comfort(rows, states, previous_frames(cases))
+    return rows
+
+
+def previous_frames(cases: Iterable[dict]) -> dict[str, tuple[str, float]]:
+    """token -> (previous token, dt s) for ORIGINAL frames of one ``log_name`` whose ``timestamp``s are <= 0.55 s
+    apart (navsim ``infer_start_adjacent_mapping``); cases without log_name/timestamp have no previous frame."""
     groups: dict[str, list[tuple[float, str]]] = {}
-    for log, ts, kind, token in meta:
-        if log is not None and ts is not None and kind == "ORIGINAL":
-            groups.setdefault(log, []).append((float(ts), token))
+    for case in cases:
+        if "log_name" in case and "timestamp" in case and case.get("scene_type", "ORIGINAL") == "ORIGINAL":
+            groups.setdefault(case["log_name"], []).append((float(case["timestamp"]), case["token"]))
+    previous = {}
     for frames in groups.values():
         frames.sort()
         for (t0, prev), (t1, cur) in zip(frames[:-1], frames[1:], strict=True):
             if abs(t1 - t0) <= MAX_EC_GAP:
                 previous[cur] = (prev, t1 - t0)
+    return previous
+
+
+def add_extended_comfort(rows: list[dict], states: dict[str, np.ndarray], previous: dict) -> None:
+    """Set ``ec`` (NaN without a scored previous frame) on v2 rows and fold it into ``score`` (weight 2 of 16)."""
     for row in rows:
         pair = previous.get(row["token"])
-        row["ec"] = extended_comfort(states[row["token"]], states[pair[0]], pair[1]) if pair else math.nan
-        row["score"] = _combine(row, version, row["ec"])
-    return rows
+        ok = pair is not None and pair[0] in states
+        row["ec"] = extended_comfort(states[row["token"]], states[pair[0]], pair[1]) if ok else math.nan
+        row["score"] = _combine(row, "v2", row["ec"])
 
 
 def aggregate(rows: Sequence[dict]) -> dict[str, float]:
