@@ -1,0 +1,163 @@
+"""The P3 answer parser: well-formed answers, every failure reason, tolerance, conversational completions."""
+
+from __future__ import annotations
+
+import random
+
+import pytest
+
+from autodrive_p3.policy.parse import TAGS, P3Answer, ParseFailure, PerceivedObject, completion_text, parse, render
+
+PERC = '[{"bbox_2d": [10, 20, 60, 80], "label": "car"}]'
+PRED = '[{"bbox_2d": [10, 20, 60, 80], "action": "stop"}]'
+PLAN = "[[0.0, 1.0], [0.1, 2.0], [0.2, 3.0], [0.3, 4.0], [0.4, 5.0], [0.5, 6.0]]"
+
+
+def six(tp="", ap=PERC, tq="", aq=PRED, tl="", al=PLAN, sep="\n") -> str:
+    values = (tp, ap, tq, aq, tl, al)
+    return sep.join(f"<{t}>{v}</{t}>" for t, v in zip(TAGS, values, strict=True))
+
+
+OK_CASES = [
+    # fast mode: empty think sections
+    (six(), True, 6),
+    # detailed mode: free text in the think sections, including JSON-looking text and angle brackets
+    (six(tp="I see a car <at> [1,2].", tq="It will stop.", tl="Slow down: 3 < 4."), False, 6),
+    # whitespace and newlines around tags and inside answer sections
+    ("\n  " + six(ap=f"\n  {PERC}  \n", al=f" {PLAN}\n", sep="\n\n ") + "  \n", True, 6),
+    # ```json fences inside answer sections
+    (six(ap=f"```json\n{PERC}\n```", al=f"```\n{PLAN}```"), True, 6),
+    # no separator between sections
+    (six(sep=""), True, 6),
+    # empty object lists are valid answers
+    (six(ap="[]", aq="[]"), True, 6),
+    # NAVSIM: 8 waypoints with headings
+    (six(al=str([[0.0, i, 0.01 * i] for i in range(1, 9)])), True, 8),
+    # integers are numbers
+    (six(al="[[0, 1], [0, 2]]"), True, None),
+]
+
+
+@pytest.mark.parametrize(("text", "fast", "n"), OK_CASES)
+def test_well_formed(text, fast, n):
+    a = parse(text, n_waypoints=n)
+    assert isinstance(a, P3Answer), a
+    assert a.ok and a.is_fast is fast
+    assert all(len(p) == len(a.planning[0]) for p in a.planning)
+
+
+FAIL_CASES = [
+    # plain prose
+    ("Go straight at 5 m/s.", "missing_tag", "think_perception"),
+    # a closing tag missing
+    (six().replace("</answer_planning>", ""), "missing_tag", "answer_planning"),
+    # a section repeated
+    (six() + "<think_planning>x</think_planning>", "duplicate_tag", "think_planning"),
+    # prediction before perception
+    (
+        six().replace("perception", "TMP").replace("prediction", "perception").replace("TMP", "prediction"),
+        "tag_order",
+        "think_prediction",
+    ),
+    # a preamble before the first tag
+    ("Sure! " + six(), "extra_text", None),
+    # a trailing remark after the last tag
+    (six() + " Done.", "extra_text", None),
+    # text between two sections
+    (six(sep="\nthen\n"), "extra_text", None),
+    # broken JSON in planning
+    (six(al="[[0, 1], [0, 2]"), "bad_json", "answer_planning"),
+    # empty answer section
+    (six(ap=""), "bad_json", "answer_perception"),
+    # perception item without a label
+    (six(ap='[{"bbox_2d": [1, 2, 3, 4]}]'), "bad_schema", "answer_perception"),
+    # a box with 3 numbers
+    (six(aq='[{"bbox_2d": [1, 2, 3], "action": "stop"}]'), "bad_schema", "answer_prediction"),
+    # a string coordinate
+    (six(al='[["0", 1]]'), "bad_schema", "answer_planning"),
+    # non-finite coordinate (Python's json accepts NaN)
+    (six(al="[[NaN, 1]]"), "bad_schema", "answer_planning"),
+    # a dict instead of a list of waypoints
+    (six(al='{"x": 1}'), "bad_schema", "answer_planning"),
+    # mixed waypoint widths
+    (six(al="[[0, 1], [0, 2, 0.1]]"), "bad_schema", "answer_planning"),
+    # booleans are not numbers
+    (six(al="[[true, 1]]"), "bad_schema", "answer_planning"),
+    # wrong number of waypoints for the benchmark
+    (six(al="[[0, 1], [0, 2]]"), "waypoint_count", "answer_planning"),
+]
+
+
+@pytest.mark.parametrize(("text", "reason", "tag"), FAIL_CASES)
+def test_failures(text, reason, tag):
+    f = parse(text, n_waypoints=6)
+    assert isinstance(f, ParseFailure)
+    assert not f
+    assert (f.reason, f.tag) == (reason, tag), f
+    assert f.detail
+
+
+def test_failure_keeps_the_sections_that_parsed():
+    f = parse(six(al="[[0, 1]"))
+    assert f.reason == "bad_json"
+    assert set(f.sections) == {"answer_perception", "answer_prediction"}
+    assert f.sections["answer_perception"][0].label == "car"
+
+
+def test_not_text():
+    # None, numbers and message lists without text are failures, never exceptions
+    for bad in (None, 3, [], [{"role": "assistant"}]):
+        assert parse(bad).reason == "not_text"
+
+
+def test_conversational_forms_equal_plain():
+    text = six()
+    plain = parse(text)
+    assert parse([{"role": "assistant", "content": text}]) == plain
+    assert parse([{"role": "assistant", "content": [{"type": "text", "text": text}]}]) == plain
+    assert completion_text([{"role": "user", "content": "q"}, {"role": "assistant", "content": "a"}]) == "a"
+
+
+def test_values():
+    a = parse(six(al="[[-1.5, 2], [0, 4.25]]"))
+    assert a.planning == ((-1.5, 2.0), (0.0, 4.25))
+    assert a.perception[0].bbox_2d == (10.0, 20.0, 60.0, 80.0)
+    assert a.prediction[0].action == "stop"
+
+
+def test_invalid_box_parses():
+    # geometry is the rewards' business: an x2 <= x1 box is well-formed text
+    assert parse(six(ap='[{"bbox_2d": [60, 20, 10, 80], "label": "car"}]')).ok
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_render_round_trip(seed):
+    # invariant: parse(render(a)) == a for random answers
+    rng = random.Random(seed)
+
+    def box():
+        x, y = rng.uniform(0, 400), rng.uniform(0, 200)
+        return (x, y, x + rng.uniform(1, 50), y + rng.uniform(1, 50))
+
+    n = rng.randint(0, 4)
+    a = P3Answer(
+        think_perception=rng.choice(["", "cars ahead"]),
+        perception=tuple(PerceivedObject(box(), "car") for _ in range(n)),
+        think_prediction="",
+        prediction=(),
+        think_planning=rng.choice(["", "slow"]),
+        planning=tuple((rng.uniform(-3, 3), rng.uniform(0, 30)) for _ in range(6)),
+    )
+    assert parse(render(a), n_waypoints=6) == a
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_random_garbage_never_raises(seed):
+    # invariant: arbitrary mutations of a valid answer give an answer or a failure, never an exception
+    rng = random.Random(seed)
+    chars = list(six(tp="a", tl="b"))
+    for _ in range(30):
+        i = rng.randrange(len(chars))
+        chars[i] = rng.choice('<>/[]{}",: x0')
+        result = parse("".join(chars), n_waypoints=6)
+        assert isinstance(result, P3Answer | ParseFailure)
