@@ -13,3 +13,15 @@ tracking:
   uri: sqlite:///mlruns/mlflow.db  # relative to the repo root; MLFLOW_TRACKING_URI overrides
   experiment: autodrive-p3
   registered_model: autodrive-p3   # model registry name used by checkpoint promotion
+
+rewards:               # P3-GRPO rewards (src/autodrive_p3/rewards); the evaluation reuses the same scores
+  weights:             # paper: format:perception:prediction:planning = 1:2:2:5
+    format: 1.0
+    perception: 2.0
+    prediction: 2.0
+    planning: 5.0
+    pdms: 5.0          # NAVSIM only: PDM score added to the planning term (AutoVLA), same weight as planning
+  l2_max: 5.0          # m; planning reward 2/(1+exp(clip(L2, 0, l2_max))); floor 0.013 at 5 m (paper gives no value)
+  iou_threshold: 0.5   # Hungarian-matched box pairs count as true positives at IoU >= this
+  format_gate: true    # format reward 0 zeroes every other reward (as in the authors' release)
+  pdms_version: v1     # v1 (PDMS, navsim v1.1) or v2 (EPDMS) for the NAVSIM planning term

@@ -65,11 +65,49 @@ class TrackingConfig:
 
 
 @dataclass(frozen=True)
+class RewardWeightsConfig:
+    """Weights of the P3-GRPO reward components (paper: format:perception:prediction:planning = 1:2:2:5).
+
+    ``pdms`` weighs the NAVSIM PDM-score term, which the paper adds to the planning reward (so it defaults to the
+    planning weight); it is ignored on nuScenes.
+    """
+
+    format: float
+    perception: float
+    prediction: float
+    planning: float
+    pdms: float
+
+    def __post_init__(self) -> None:
+        for name in ("format", "perception", "prediction", "planning", "pdms"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"weights.{name} must be >= 0, got {getattr(self, name)}")
+
+
+@dataclass(frozen=True)
+class RewardsConfig:
+    """P3-GRPO rewards (``autodrive_p3.rewards``): weights and the parameters of the parameterised rewards."""
+
+    weights: RewardWeightsConfig
+    l2_max: float  # m, clip of the mean L2 inside the planning reward
+    iou_threshold: float  # a matched box pair is a true positive at IoU >= this
+    format_gate: bool  # a format reward of 0 zeroes every other reward (the authors' release)
+    pdms_version: Literal["v1", "v2"]  # NAVSIM score used in the planning term
+
+    def __post_init__(self) -> None:
+        if not self.l2_max > 0:
+            raise ValueError(f"l2_max must be > 0, got {self.l2_max}")
+        if not 0 < self.iou_threshold <= 1:
+            raise ValueError(f"iou_threshold must be in (0, 1], got {self.iou_threshold}")
+
+
+@dataclass(frozen=True)
 class Params:
     """The whole of params.yaml."""
 
     common: CommonConfig
     tracking: TrackingConfig
+    rewards: RewardsConfig
     # Stage sections are added here as stages land; params.yaml and this class must agree key for key.
 
 
@@ -205,6 +243,8 @@ __all__ = [
     "CommonConfig",
     "ConfigError",
     "Params",
+    "RewardWeightsConfig",
+    "RewardsConfig",
     "TrackingConfig",
     "flatten",
     "from_dict",

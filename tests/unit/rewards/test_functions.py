@@ -1,0 +1,235 @@
+"""TRL reward callables: signature, columns, conversational completions, format gate, registry, PDMS plug-in."""
+
+from __future__ import annotations
+
+import json
+import math
+import pickle
+from itertools import pairwise
+
+import numpy as np
+import pytest
+from trl.trainer.utils import get_callable_name
+
+from autodrive_p3.config import RewardsConfig, RewardWeightsConfig
+from autodrive_p3.policy.parse import TAGS
+from autodrive_p3.rewards import (
+    REWARDS,
+    FormatReward,
+    PdmsReward,
+    PerceptionReward,
+    PlanningReward,
+    PredictionReward,
+    TotalReward,
+    answer_to_navsim_poses,
+    build_rewards,
+    load_metric_cases,
+)
+
+KEY_OBJECTS = [
+    {"label": "car", "bbox_2d": [10.0, 20.0, 60.0, 80.0], "action": "stop", "distance": 12.0},
+    {"label": "pedestrian", "bbox_2d": [200.0, 50.0, 220.0, 120.0], "action": "left", "distance": 8.0},
+]
+FUTURE = [[0.0, 2.0 * k] for k in range(1, 7)]
+
+
+def answer(perception=None, prediction=None, planning=None, think=("", "", "")) -> str:
+    perception = (
+        [{"bbox_2d": o["bbox_2d"], "label": o["label"]} for o in KEY_OBJECTS] if perception is None else perception
+    )
+    prediction = (
+        [{"bbox_2d": o["bbox_2d"], "action": o["action"]} for o in KEY_OBJECTS] if prediction is None else prediction
+    )
+    planning = FUTURE if planning is None else planning
+    values = (think[0], json.dumps(perception), think[1], json.dumps(prediction), think[2], json.dumps(planning))
+    return "\n".join(f"<{t}>{v}</{t}>" for t, v in zip(TAGS, values, strict=True))
+
+
+def columns(n: int, **extra) -> dict:
+    return {"key_objects": [KEY_OBJECTS] * n, "future": [FUTURE] * n, **{k: [v] * n for k, v in extra.items()}}
+
+
+PERFECT = answer()
+NAMES = ("format", "perception", "prediction", "planning")
+
+REWARD_CASES = [
+    # perfect fast-mode answer: every component 1
+    (PERFECT, (1.0, 1.0, 1.0, 1.0)),
+    # perfect detailed answer: same
+    (answer(think=("two objects", "the car stops", "keep lane")), (1.0, 1.0, 1.0, 1.0)),
+    # prose: all 0
+    ("Keep straight and slow down.", (0.0, 0.0, 0.0, 0.0)),
+    # missing one object in perception: P = 1, R = 1/2
+    (answer(perception=[{"bbox_2d": KEY_OBJECTS[0]["bbox_2d"], "label": "car"}]), (1.0, 0.75, 1.0, 1.0)),
+    # wrong actions: prediction 0, the rest unaffected
+    (answer(prediction=[{"bbox_2d": o["bbox_2d"], "action": "straight"} for o in KEY_OBJECTS]), (1.0, 1.0, 0.0, 1.0)),
+    # 1 m lateral error on every waypoint
+    (answer(planning=[[1.0, y] for _, y in FUTURE]), (1.0, 1.0, 1.0, 2 / (1 + math.e))),
+    # 5 waypoints for a 6-waypoint benchmark: a format failure, gated to 0 everywhere
+    (answer(planning=FUTURE[:5]), (0.0, 0.0, 0.0, 0.0)),
+]
+
+
+@pytest.mark.parametrize(("text", "expected"), REWARD_CASES)
+def test_components(text, expected):
+    got = tuple(REWARDS[name]([text], **columns(1))[0] for name in NAMES)
+    assert got == pytest.approx(expected)
+
+
+def test_conversational_equals_plain():
+    texts = [PERFECT, answer(planning=[[1.0, y] for _, y in FUTURE]), "junk"]
+    convo = [[{"role": "assistant", "content": t}] for t in texts]
+    for name in NAMES:
+        assert REWARDS[name](convo, **columns(3)) == REWARDS[name](texts, **columns(3))
+
+
+def test_extra_trl_kwargs_are_ignored():
+    # TRL passes prompts, completion_ids, trainer_state and every dataset column
+    cols = columns(1, sample_id="s", source="nuscenes")
+    out = REWARDS["planning"]([PERFECT], prompts=["p"], completion_ids=[[1, 2]], trainer_state=None, **cols)
+    assert out == [1.0]
+
+
+def test_format_gate():
+    # malformed planning JSON: with the gate every component is 0; without it perception/prediction still score
+    broken = answer().replace("]]</answer_planning>", "]</answer_planning>")
+    cols = columns(1)
+    gated = [PerceptionReward(format_gate=True), PredictionReward(format_gate=True), PlanningReward()]
+    open_ = [
+        PerceptionReward(format_gate=False),
+        PredictionReward(format_gate=False),
+        PlanningReward(format_gate=False),
+    ]
+    assert [r([broken], **cols)[0] for r in gated] == [0.0, 0.0, 0.0]
+    assert [r([broken], **cols)[0] for r in open_] == [1.0, 1.0, 0.0]
+    assert FormatReward()([broken], **cols) == [0.0]
+
+
+def test_total_is_zero_when_format_fails():
+    # the hard gate zeroes the weighted total; a perfect answer scores the weight sum
+    funcs, weights = build_rewards(_cfg())
+    total = TotalReward(funcs, weights)
+    assert total(["<think_perception>"], **columns(1)) == [0.0]
+    assert total([PERFECT], **columns(1)) == [pytest.approx(10.0)]
+
+
+def _cfg(**kw) -> RewardsConfig:
+    base = dict(
+        weights=RewardWeightsConfig(format=1.0, perception=2.0, prediction=2.0, planning=5.0, pdms=5.0),
+        l2_max=5.0,
+        iou_threshold=0.5,
+        format_gate=True,
+        pdms_version="v1",
+    )
+    return RewardsConfig(**{**base, **kw})
+
+
+def test_build_rewards_from_params():
+    # params reach the callables; names are what TRL logs; PDMS only with metric cases
+    funcs, weights = build_rewards(_cfg(l2_max=2.0, iou_threshold=0.3, format_gate=False))
+    assert [get_callable_name(f) for f in funcs] == list(NAMES)
+    assert weights == [1.0, 2.0, 2.0, 5.0]
+    assert funcs[3].l2_max == 2.0 and funcs[1].iou_threshold == 0.3 and not funcs[2].format_gate
+    funcs, weights = build_rewards(_cfg(), pdms_cases={})
+    assert get_callable_name(funcs[-1]) == "pdms" and weights[-1] == 5.0
+
+
+def test_rewards_pickle():
+    # parameterised rewards survive pickling (multiprocessing, dataloader workers) with their parameters
+    for reward in [*REWARDS.values(), PlanningReward(l2_max=3.0), PdmsReward({"t": {}}, version="v2")]:
+        clone = pickle.loads(pickle.dumps(reward))
+        assert repr(clone) == repr(reward)
+    assert pickle.loads(pickle.dumps(PlanningReward(3.0)))([PERFECT], **columns(1)) == [1.0]
+
+
+def test_missing_column_names_it():
+    with pytest.raises(KeyError, match="key_objects"):
+        REWARDS["perception"]([PERFECT], future=[FUTURE])
+
+
+def test_invalid_params():
+    with pytest.raises(ValueError, match="iou_threshold"):
+        PerceptionReward(iou_threshold=0.0)
+    with pytest.raises(ValueError, match="l2_max"):
+        PlanningReward(l2_max=0.0)
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_invariants(seed):
+    # bounded in [0, 1]; perfect = 1; unparsable = 0; planning monotone in the error
+    rng = np.random.default_rng(seed)
+    direction = rng.normal(size=2)
+    direction /= np.linalg.norm(direction)  # unit: the largest error (4 m) stays below L2_max (5 m)
+    offsets = [s * direction for s in (0.0, 0.5, 1.0, 2.0, 4.0)]
+    texts = [answer(planning=[[x + o[0], y + o[1]] for x, y in FUTURE]) for o in offsets]
+    garbage = PERFECT[: int(rng.integers(0, len(PERFECT) - 1))]
+    for name in NAMES:
+        values = REWARDS[name]([*texts, garbage], **columns(len(texts) + 1))
+        assert all(0.0 <= v <= 1.0 for v in values)
+        assert values[0] == 1.0 and values[-1] == 0.0
+    plan = REWARDS["planning"](texts, **columns(len(texts)))
+    assert all(a > b for a, b in pairwise(plan))
+
+
+# ---- PDMS --------------------------------------------------------------------------------------------------------
+
+NAVSIM_FUTURE = [[0.0, 2.0 * k] for k in range(1, 9)]
+
+
+class FakeScorer:
+    """Records calls; score = 1 - |lateral end offset| / 10 (NAVSIM frame: y left)."""
+
+    def __init__(self):
+        self.calls = []
+
+    def __call__(self, case, poses, version, human_penalty_filter):
+        self.calls.append((case["token"], np.asarray(poses).shape, version, human_penalty_filter))
+        return {"score": max(0.0, 1.0 - abs(float(poses[-1][1])) / 10.0), "nc": 1.0}
+
+
+def test_pdms_reward_scores_each_trajectory_alone():
+    scorer = FakeScorer()
+    reward = PdmsReward({"c1": {"token": "c1"}}, scorer, version="v2", human_penalty_filter=True)
+    texts = [answer(planning=NAVSIM_FUTURE), answer(planning=[[2.0, y] for _, y in NAVSIM_FUTURE]), "junk", PERFECT]
+    cols = {
+        "source": ["navsim", "navsim", "navsim", "nuscenes"],
+        "metric_ref": ["c1", "c1", "c1", "n1"],
+        "future": [NAVSIM_FUTURE] * 3 + [FUTURE],
+        "key_objects": [KEY_OBJECTS] * 4,
+    }
+    out = reward(texts, **cols)
+    # perfect -> 1; 2 m right -> 0.8; unparsable NAVSIM answer -> 0; nuScenes sample -> None (not applicable)
+    assert out[0] == pytest.approx(1.0) and out[1] == pytest.approx(0.8) and out[2] == 0.0 and out[3] is None
+    assert scorer.calls == [("c1", (8, 3), "v2", True)] * 2  # one call per trajectory, never batched
+
+
+def test_pdms_reward_missing_case():
+    reward = PdmsReward({}, FakeScorer())
+    with pytest.raises(KeyError, match="zz"):
+        reward([answer(planning=NAVSIM_FUTURE)], source=["navsim"], metric_ref=["zz"], future=[NAVSIM_FUTURE])
+
+
+POSE_CASES = [
+    # straight ahead: x fwd, heading 0
+    ([[0.0, 1.0], [0.0, 2.0]], [[1.0, 0.0, 0.0], [2.0, 0.0, 0.0]]),
+    # drifting left (answer x < 0): NAVSIM y > 0, heading > 0
+    ([[-1.0, 1.0]], [[1.0, 1.0, math.pi / 4]]),
+    # standing still keeps heading 0
+    ([[0.0, 0.0], [0.0, 0.0]], [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]),
+    # explicit headings are kept
+    ([[0.0, 1.0, 0.2]], [[1.0, 0.0, 0.2]]),
+]
+
+
+@pytest.mark.parametrize(("points", "poses"), POSE_CASES)
+def test_answer_to_navsim_poses(points, poses):
+    assert answer_to_navsim_poses(points) == pytest.approx(np.array(poses))
+
+
+def test_load_metric_cases(tmp_path):
+    path = tmp_path / "cases.jsonl"
+    path.write_text('{"token": "a", "schema": "p3-metric-case/1"}\n\n{"token": "b"}\n')
+    assert sorted(load_metric_cases(path)) == ["a", "b"]
+    path.write_text('{"token": "a"}\n{oops\n')
+    with pytest.raises(ValueError, match="cases.jsonl:2"):
+        load_metric_cases(path)
