@@ -30,5 +30,29 @@ app.add_typer(score_app, name="score")
 # Commands are added to these groups (and to `app`) by the modules that own them, below.
 
 
+@score_app.command("nuscenes")
+def score_nuscenes(
+    predictions: Path = typer.Option(..., help="JSONL or Parquet: sample_id + trajectory (6 x [x, y]) or completion"),
+    samples: Path = typer.Option(..., help="P3 samples Parquet (data/p3/nuscenes/samples.parquet)"),
+    occupancy: Path | None = typer.Option(None, help="occupancy.parquet (default: next to --samples)"),
+    output: Path | None = typer.Option(None, "--output", "-o", help="write the metrics JSON here (else stdout)"),
+) -> None:
+    """nuScenes open-loop L2 and collision (ST-P3 and UniAD conventions) of a predictions file."""
+    import json
+    import os
+
+    from autodrive_p3.metrics.nuscenes import score_nuscenes as score
+
+    text = json.dumps(score(predictions, samples, occupancy), indent=2)
+    if output is None:
+        print(text)
+        return
+    output.parent.mkdir(parents=True, exist_ok=True)
+    tmp = output.with_name(f".{output.name}.tmp-{os.getpid()}")
+    tmp.write_text(text + "\n")
+    os.replace(tmp, output)
+    print(f"wrote {output}")
+
+
 if __name__ == "__main__":
     app()

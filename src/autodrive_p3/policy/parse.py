@@ -278,10 +278,19 @@ def _number(v: Any, where: str) -> float:
     return f
 
 
+def _floats(v: list, where: str) -> tuple[float, ...]:
+    # Fast path (this runs for every number of every completion of a GRPO step): plain ints / floats, finite.
+    if all(type(c) is float or type(c) is int for c in v):
+        out = tuple(map(float, v))
+        if all(map(math.isfinite, out)):
+            return out
+    return tuple(_number(c, where) for c in v)
+
+
 def _box(v: Any, where: str) -> tuple[float, float, float, float]:
     if not isinstance(v, list) or len(v) != 4:
         raise _SchemaError(f"{where}: expected [x1, y1, x2, y2], got {v!r}")
-    return tuple(_number(c, where) for c in v)  # type: ignore[return-value]
+    return _floats(v, where)  # type: ignore[return-value]
 
 
 def _objects(value: Any, key: str) -> list[tuple[tuple[float, float, float, float], str]]:
@@ -314,7 +323,7 @@ def _planning(value: Any) -> tuple[tuple[float, ...], ...]:
     for i, p in enumerate(value):
         if not isinstance(p, list) or len(p) not in (2, 3):
             raise _SchemaError(f"[{i}]: expected [x, y] or [x, y, heading], got {p!r}")
-        points.append(tuple(_number(c, f"[{i}]") for c in p))
+        points.append(_floats(p, f"[{i}]"))
     if len({len(p) for p in points}) > 1:
         raise _SchemaError("waypoints mix [x, y] and [x, y, heading]")
     return tuple(points)

@@ -26,6 +26,7 @@ Example:
 from __future__ import annotations
 
 from collections.abc import Sequence
+from functools import lru_cache
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -44,22 +45,19 @@ DEFAULT_L2_MAX = 5.0
 def iou_matrix(pred: Sequence[Box], gt: Sequence[Box]) -> np.ndarray:
     """float (P, G) IoU of axis-aligned boxes [x1, y1, x2, y2] (continuous coordinates); degenerate boxes -> 0.
 
+    A degenerate box (x2 <= x1 or y2 <= y1) has zero clipped area and zero clipped overlap, hence IoU 0.
+
     >>> iou_matrix([(0, 0, 2, 2)], [(1, 0, 3, 2), (2, 0, 1, 2)]).round(4).tolist()
     [[0.3333, 0.0]]
     """
     p = np.asarray(pred, dtype=np.float64).reshape(-1, 4)
     g = np.asarray(gt, dtype=np.float64).reshape(-1, 4)
-    p_ok = (p[:, 2] > p[:, 0]) & (p[:, 3] > p[:, 1])
-    g_ok = (g[:, 2] > g[:, 0]) & (g[:, 3] > g[:, 1])
-    iw = np.minimum(p[:, None, 2], g[None, :, 2]) - np.maximum(p[:, None, 0], g[None, :, 0])
-    ih = np.minimum(p[:, None, 3], g[None, :, 3]) - np.maximum(p[:, None, 1], g[None, :, 1])
-    inter = np.clip(iw, 0, None) * np.clip(ih, 0, None)
-    area_p = (p[:, 2] - p[:, 0]) * (p[:, 3] - p[:, 1])
-    area_g = (g[:, 2] - g[:, 0]) * (g[:, 3] - g[:, 1])
+    wh = np.minimum(p[:, None, 2:], g[None, :, 2:]) - np.maximum(p[:, None, :2], g[None, :, :2])
+    inter = np.prod(np.clip(wh, 0.0, None), axis=-1)
+    area_p = np.prod(np.clip(p[:, 2:] - p[:, :2], 0.0, None), axis=-1)
+    area_g = np.prod(np.clip(g[:, 2:] - g[:, :2], 0.0, None), axis=-1)
     union = area_p[:, None] + area_g[None, :] - inter
-    with np.errstate(divide="ignore", invalid="ignore"):
-        iou = np.where(union > 0, inter / union, 0.0)
-    return np.where(p_ok[:, None] & g_ok[None, :], iou, 0.0)
+    return np.divide(inter, union, out=np.zeros_like(inter), where=union > 0)
 
 
 def match(
@@ -69,18 +67,28 @@ def match(
     if not len(pred) or not len(gt):
         empty = np.zeros(0, np.intp)
         return empty, empty, np.zeros(0)
+    return _match(tuple(map(tuple, pred)), tuple(map(tuple, gt)), iou_threshold)
+
+
+@lru_cache(maxsize=8192)
+def _match(pred: tuple, gt: tuple, iou_threshold: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    # Cached: a P3 answer usually repeats its perception boxes in answer_prediction, so the perception and the
+    # prediction rewards of one completion share the assignment. Returned arrays are read-only.
     iou = iou_matrix(pred, gt)
     rows, cols = linear_sum_assignment(1.0 - iou)
     vals = iou[rows, cols]
     keep = vals >= iou_threshold
-    return rows[keep], cols[keep], vals[keep]
+    out = rows[keep], cols[keep], vals[keep]
+    for a in out:
+        a.flags.writeable = False
+    return out
 
 
 def _detection(n_pred: int, n_gt: int, ious: np.ndarray) -> float:
     if len(ious) == 0:
         return 0.0
     tp = len(ious)
-    return float(ious.mean() * (0.5 * tp / n_pred + 0.5 * tp / n_gt))
+    return float(ious.sum() / tp * (0.5 * tp / n_pred + 0.5 * tp / n_gt))
 
 
 def perception_score(pred: Sequence[Box], gt: Sequence[Box], iou_threshold: float = DEFAULT_IOU_THRESHOLD) -> float:
