@@ -62,5 +62,29 @@ def score_navsim(
     print(json.dumps(aggregate(numeric)), file=sys.stderr)
 
 
+@score_app.command("nuscenes")
+def score_nuscenes(
+    predictions: Path = typer.Option(..., help="JSONL or Parquet: sample_id + trajectory (6 x [x, y]) or completion"),
+    samples: Path = typer.Option(..., help="P3 samples Parquet (data/p3/nuscenes/samples.parquet)"),
+    occupancy: Path | None = typer.Option(None, help="occupancy.parquet (default: next to --samples)"),
+    out: Path | None = typer.Option(None, help="write the metrics JSON here (atomically) instead of stdout"),
+) -> None:
+    """nuScenes open-loop L2 and collision (ST-P3 and UniAD conventions) of a predictions file."""
+    import json
+    import os
+
+    from autodrive_p3.metrics.nuscenes import score_nuscenes as score
+
+    text = json.dumps(score(predictions, samples, occupancy), indent=2)
+    if out is None:
+        print(text)
+        return
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
+    tmp.write_text(text + "\n")
+    os.replace(tmp, out)
+    print(f"wrote {out}")
+
+
 if __name__ == "__main__":
     app()
