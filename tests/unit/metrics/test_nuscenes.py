@@ -65,7 +65,7 @@ def test_cli_writes_json(files):
     result = CliRunner().invoke(
         app,
         ["score", "nuscenes", "--predictions", str(files / "preds.jsonl"), "--samples", str(files / "samples.parquet"),
-         "-o", str(files / "out" / "metrics.json")],
+         "--out", str(files / "out" / "metrics.json")],
     )  # fmt: skip
     assert result.exit_code == 0, result.output
     assert json.loads((files / "out" / "metrics.json").read_text())["n_unparsable"] == 1
