@@ -65,11 +65,68 @@ class TrackingConfig:
 
 
 @dataclass(frozen=True)
+class WorldSourceConfig:
+    """Size and traffic knobs of one synthetic source (nuScenes-style scenes or NAVSIM-style logs)."""
+
+    scenes: int  # nuScenes: scenes; NAVSIM: logs
+    keyframes: int  # 2 Hz key frames per scene / log
+    width: int  # camera image size (px); intrinsics scale with it
+    height: int
+    lanes_min: int  # lanes per direction, drawn per scene in [min, max]
+    lanes_max: int
+    speed_limit: tuple[float, float]  # m/s range, drawn per scene
+    traffic_density: float  # moving vehicles per 100 m of lane
+    parked_density: float  # parked cars per 100 m of shoulder
+    pedestrian_density: float  # pedestrians per 100 m of sidewalk
+    cyclist_rate: float  # probability of a cyclist / motorcyclist ahead in the ego lane
+    command_mix: dict[str, float]  # weights of the ego's intention per scene: left, right, stop, straight
+    test_fraction: float  # share of scenes / logs in the test split
+
+    def __post_init__(self) -> None:
+        if self.scenes < 1 or self.keyframes < 14:
+            raise ValueError(f"scenes must be >= 1 and keyframes >= 14, got {self.scenes}, {self.keyframes}")
+        if self.width < 16 or self.height < 16:
+            raise ValueError(f"width and height must be >= 16, got {self.width}x{self.height}")
+        if not 1 <= self.lanes_min <= self.lanes_max <= 3:
+            raise ValueError(f"need 1 <= lanes_min <= lanes_max <= 3, got {self.lanes_min}, {self.lanes_max}")
+        if not 0 < self.speed_limit[0] <= self.speed_limit[1]:
+            raise ValueError(f"speed_limit must be an increasing positive range, got {self.speed_limit}")
+        if set(self.command_mix) != {"left", "right", "stop", "straight"} or min(self.command_mix.values()) < 0:
+            raise ValueError(f"command_mix needs non-negative left, right, stop, straight, got {self.command_mix}")
+        if sum(self.command_mix.values()) <= 0:
+            raise ValueError("command_mix weights sum to 0")
+        if min(self.traffic_density, self.parked_density, self.pedestrian_density) < 0:
+            raise ValueError("densities must be >= 0")
+        if not 0 <= self.cyclist_rate <= 1 or not 0 <= self.test_fraction < 1:
+            raise ValueError("cyclist_rate must be in [0, 1] and test_fraction in [0, 1)")
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """The synthetic driving world (stage ``world``)."""
+
+    scale: Literal["default", "paper"]  # paper: 850 nuScenes scenes x 40 key frames, 1382 NAVSIM logs x 97 frames
+    version: str  # nuScenes version folder, e.g. v1.0-p3synth
+    supersample: int  # render at N x the resolution and downscale (anti-aliasing)
+    jpeg_quality: int
+    workers: int  # processes for scene building (1: in-process)
+    nuscenes: WorldSourceConfig
+    navsim: WorldSourceConfig
+
+    def __post_init__(self) -> None:
+        if not self.version.startswith("v1.0-"):
+            raise ValueError(f"version must look like v1.0-<name>, got {self.version!r}")
+        if not 1 <= self.supersample <= 4 or not 1 <= self.jpeg_quality <= 100 or self.workers < 1:
+            raise ValueError("supersample must be in 1..4, jpeg_quality in 1..100, workers >= 1")
+
+
+@dataclass(frozen=True)
 class Params:
     """The whole of params.yaml."""
 
     common: CommonConfig
     tracking: TrackingConfig
+    world: WorldConfig
     # Stage sections are added here as stages land; params.yaml and this class must agree key for key.
 
 
@@ -206,6 +263,8 @@ __all__ = [
     "ConfigError",
     "Params",
     "TrackingConfig",
+    "WorldConfig",
+    "WorldSourceConfig",
     "flatten",
     "from_dict",
     "load_params",

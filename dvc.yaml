@@ -1,0 +1,14 @@
+stages:
+  world:
+    cmd: python -m stages.world
+    deps:
+      - stages/world.py
+      - src/autodrive_p3/world
+    params:
+      - common.seed
+      - world
+    outs:
+      - ${common.data_dir}/world/nuscenes
+    metrics:
+      - reports/world/metrics.json:
+          cache: false

@@ -1,0 +1,215 @@
+"""Traffic participants and their behaviour: lane following with IDM, stopping at lights and behind obstacles.
+
+Every actor moves along its own :class:`~autodrive_p3.world.roads.Path` (a lane route, a shoulder, a crosswalk).
+Vehicles (the ego included) choose a longitudinal acceleration with the Intelligent Driver Model against the most
+restrictive of: the desired speed (speed limit, slowed for curvature), every actor ahead in their corridor (a
+leader moving along the path, or a crossing / oncoming actor predicted to enter the corridor within a few
+seconds, which counts as a stopped obstacle), and the stop line of a red (or stoppable yellow) light.
+Pedestrians walk at a constant speed once their start time has come; parked and broken-down vehicles stand still.
+
+Example:
+    >>> round(idm_accel(v=10.0, v0=10.0, gap=1e9, dv=0.0), 6)
+    0.0
+    >>> idm_accel(v=10.0, v0=15.0, gap=5.0, dv=10.0) < -5
+    True
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from autodrive_p3.world.roads import Path
+
+# Class -> (length, width, height) means (m) and nuScenes category.
+DIMENSIONS = {
+    "car": (4.6, 1.9, 1.6),
+    "bus": (11.5, 2.9, 3.4),
+    "truck": (7.5, 2.6, 3.2),
+    "bicycle": (1.8, 0.6, 1.7),
+    "motorcycle": (2.1, 0.8, 1.5),
+    "pedestrian": (0.6, 0.6, 1.75),
+}
+NUSCENES_CATEGORY = {
+    "car": "vehicle.car",
+    "bus": "vehicle.bus.rigid",
+    "truck": "vehicle.truck",
+    "bicycle": "vehicle.bicycle",
+    "motorcycle": "vehicle.motorcycle",
+    "pedestrian": "human.pedestrian.adult",
+}
+
+A_MAX, B_COMF, B_MAX, TIME_GAP, S0, A_LAT = 1.5, 2.0, 7.0, 1.2, 2.5, 2.0
+PREDICT_S = (0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0)
+
+
+@dataclass
+class Actor:
+    """One participant. ``s``, ``v``, ``a`` along ``path``; the path point is the *reference point*.
+
+    For agents the reference point is the box centre; for the ego it is the rear axle and the box centre lies
+    ``centre_offset`` metres ahead of it.
+    """
+
+    id: str
+    cls: str
+    length: float
+    width: float
+    height: float
+    path: Path
+    s: float
+    v: float
+    v0: float
+    behaviour: str = "drive"  # drive | walk | parked | stopped
+    start_t: float = 0.0  # walk: when the pedestrian starts
+    stop_lines: list[tuple[float, str]] = field(default_factory=list)  # (s of the line, light id)
+    centre_offset: float = 0.0
+    a: float = 0.0
+    lat: float = 0.0  # fixed lateral offset from the path (left +), e.g. a bicycle near the kerb
+    stop_t: float = math.inf  # drive: brake to a standstill from this time on
+
+    def pose(self) -> np.ndarray:
+        """Box centre (x, y, yaw) in the global frame."""
+        p = self.path.pose(self.s)
+        c, s = math.cos(p[2]), math.sin(p[2])
+        x = p[0] + self.centre_offset * c - self.lat * s
+        return np.array([x, p[1] + self.centre_offset * s + self.lat * c, p[2]])
+
+    def velocity(self) -> np.ndarray:
+        yaw = self.path.pose(self.s)[2]
+        return np.array([self.v * math.cos(yaw), self.v * math.sin(yaw)])
+
+    def state(self) -> tuple[np.ndarray, tuple[float, float]]:
+        """(box centre pose, global velocity) with one path lookup."""
+        x, y, yaw = self.path.pose(self.s)
+        c, s = math.cos(yaw), math.sin(yaw)
+        pose = np.array([x + self.centre_offset * c - self.lat * s, y + self.centre_offset * s + self.lat * c, yaw])
+        return pose, (self.v * c, self.v * s)
+
+
+def idm_accel(v: float, v0: float, gap: float, dv: float) -> float:
+    """IDM acceleration (m/s^2) at speed ``v`` with desired ``v0``, bumper gap ``gap`` (m), approach rate ``dv``."""
+    free = 1.0 - (v / max(v0, 0.1)) ** 4
+    if gap >= 1e8:
+        return A_MAX * free
+    s_star = S0 + max(0.0, v * TIME_GAP + v * dv / (2 * math.sqrt(A_MAX * B_COMF)))
+    return A_MAX * (free - (s_star / max(gap, 0.1)) ** 2)
+
+
+def curvature_speed(path: Path) -> np.ndarray:
+    """float[N]: the highest speed at each path point that keeps lateral acceleration under ``A_LAT``."""
+    k = np.abs(path.curvature())
+    # Smooth over ~3 m so that polyline kinks do not look like sharp curves.
+    if len(k) >= 7:
+        k = np.convolve(k, np.ones(7) / 7, mode="same")
+    return np.sqrt(A_LAT / np.maximum(k, 1e-4))
+
+
+def desired_speed(actor: Actor, vcurve: np.ndarray) -> float:
+    """Speed now that lets the actor brake comfortably to every curvature limit in the next 60 m."""
+    path = actor.path
+    ahead = (path.s >= actor.s) & (path.s <= actor.s + 60.0)
+    if not ahead.any():
+        return actor.v0
+    dist = path.s[ahead] - actor.s
+    return float(min(actor.v0, np.min(np.sqrt(vcurve[ahead] ** 2 + 2 * B_COMF * dist))))
+
+
+def footprint_extent(length: float, width: float, rel_yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Half extents (along, across) of a box seen from a path whose heading differs by ``rel_yaw``."""
+    c, s = np.abs(np.cos(rel_yaw)), np.abs(np.sin(rel_yaw))
+    return 0.5 * (length * c + width * s), 0.5 * (length * s + width * c)
+
+
+@dataclass
+class WorldState:
+    """All actors at one instant: box centre poses float[N, 3], velocities float[N, 2], (length, width) float[N, 2]."""
+
+    poses: np.ndarray
+    vels: np.ndarray
+    dims: np.ndarray
+
+    @classmethod
+    def of(cls, actors: list[Actor]) -> WorldState:
+        states = [a.state() for a in actors]
+        return cls(
+            np.array([p for p, _ in states]),
+            np.array([v for _, v in states]),
+            np.array([(a.length, a.width) for a in actors]),
+        )
+
+
+def plan_accel(actor: Actor, me: int, world: WorldState, light_states: dict[str, str], vcurve: np.ndarray) -> float:
+    """The reactive longitudinal decision of a driving actor (ego or agent), m/s^2.
+
+    ``world`` holds every actor (``me`` is this actor's index, ignored); ``light_states`` maps light id ->
+    green|yellow|red.
+    """
+    v0 = desired_speed(actor, vcurve)
+    front = actor.s + actor.centre_offset + actor.length / 2
+    acc = idm_accel(actor.v, v0, 1e9, 0.0)
+    my_half_w = actor.width / 2 + 0.35
+    here = actor.path.pose(actor.s)
+    # Only what is ahead and not far to the side can matter (in the actor's heading frame).
+    dx, dy = world.poses[:, 0] - here[0], world.poses[:, 1] - here[1]
+    c, s_ = math.cos(here[2]), math.sin(here[2])
+    fwd, side = c * dx + s_ * dy, -s_ * dx + c * dy
+    near = (fwd > -2.0) & (fwd < 85.0) & (np.abs(side) < 8.0 + 0.5 * np.maximum(fwd, 0.0))
+    near[me] = False
+    idx = np.flatnonzero(near)
+    if len(idx):
+        poses, vels, dims = world.poses[idx], world.vels[idx], world.dims[idx]
+        n, m = len(idx), len(PREDICT_S)
+        pts = poses[:, None, :2] + vels[:, None, :] * np.array(PREDICT_S)[None, :, None]
+        s, d = actor.path.project(pts.reshape(-1, 2), window=(actor.s - 10.0, actor.s + 100.0))
+        s, d = s.reshape(n, m), d.reshape(n, m)
+        path_yaw = actor.path.pose(s[:, 0])[:, 2]
+        rel = poses[:, 2] - path_yaw
+        along, across = footprint_extent(dims[:, 0], dims[:, 1], rel)
+        in_corr = np.abs(d) < (my_half_w + across)[:, None]
+        aligned = np.cos(rel) > 0.7
+        speed_along = np.hypot(vels[:, 0], vels[:, 1]) * np.cos(rel)
+        for j in range(n):
+            gap = s[j, 0] - along[j] - front
+            if s[j, 0] <= actor.s + actor.centre_offset or gap > 80.0:
+                continue
+            if aligned[j]:
+                if not in_corr[j, 0]:
+                    continue
+                dv = actor.v - max(0.0, speed_along[j])
+            else:
+                # Crossing or oncoming: a stopped obstacle if it is (or will be within 3 s) in my corridor ahead.
+                hit = in_corr[j] & (s[j] - along[j] > front - 1.0)
+                if not hit.any():
+                    continue
+                gap = float(np.min(s[j][hit] - along[j])) - front
+                dv = actor.v
+            acc = min(acc, idm_accel(actor.v, v0, gap, dv))
+    for s_line, light in actor.stop_lines:
+        gap = s_line - front
+        if gap < -0.5 or gap > 80.0:
+            continue
+        state = light_states.get(light, "green")
+        if state == "red" or (state == "yellow" and gap > actor.v**2 / (2 * 3.0)):
+            acc = min(acc, idm_accel(actor.v, v0, gap + S0 - 0.5, actor.v))
+    return float(np.clip(acc, -B_MAX, A_MAX))
+
+
+def step_actor(actor: Actor, acc: float, t: float, dt: float) -> None:
+    """Advance one actor by ``dt`` seconds (semi-implicit Euler, speed never negative)."""
+    if actor.behaviour in ("parked", "stopped"):
+        actor.v, actor.a = 0.0, 0.0
+        return
+    if t >= actor.stop_t:
+        acc = -3.0  # a lead car braking to a stop
+    if actor.behaviour == "walk":
+        actor.v = actor.v0 if t >= actor.start_t else 0.0
+        actor.a = 0.0
+        actor.s += actor.v * dt
+        return
+    v_new = max(0.0, actor.v + acc * dt)
+    actor.a = (v_new - actor.v) / dt
+    actor.v = v_new
+    actor.s += v_new * dt

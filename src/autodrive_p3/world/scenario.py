@@ -1,0 +1,286 @@
+"""Scene generation: a road layout, the ego's route and intention, and the traffic around it, from one seed.
+
+A scene is drawn around an *intention* of the ego (``straight``, ``left``, ``right``, ``stop``) with the
+probabilities of ``knobs.command_mix``; each intention is realised by a cause the cameras can see:
+
+* ``left`` / ``right``: a turn at a signalised intersection on green, or a curved road;
+* ``stop``: a red light, a lead car braking to a stop, a broken-down vehicle blocking the lane, or a pedestrian
+  crossing in front;
+* ``straight``: a free road, a slower vehicle ahead, or an intersection crossed on green.
+
+Background traffic (all lanes, both directions), parked cars on the shoulders, cyclists near the kerb and
+pedestrians on the sidewalks follow ``knobs`` densities. Nothing here depends on other scenes: scene ``i`` is a
+pure function of ``(seed, source, i)``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from autodrive_p3.world.agents import DIMENSIONS, Actor
+from autodrive_p3.world.roads import (
+    LANE_WIDTH,
+    Path,
+    RoadMap,
+    intersection_road,
+    linear_road,
+    transform_map,
+)
+
+VEHICLE_MIX = {"car": 0.78, "truck": 0.09, "bus": 0.05, "motorcycle": 0.08}
+# Ego vehicle: nuScenes (Renault Zoe-like, ST-P3 ego box) and NAVSIM (nuPlan Pacifica) footprints; centre offset is
+# rear axle -> box centre.
+EGO = {
+    "nuscenes": {"length": 4.084, "width": 1.85, "height": 1.56, "centre_offset": 1.3, "wheel_base": 2.588},
+    "navsim": {"length": 5.176, "width": 2.297, "height": 1.777, "centre_offset": 1.461, "wheel_base": 3.089},
+}
+
+
+@dataclass
+class Scene:
+    """A generated scene: map, actors (index 0 = ego), ego route lane ids, and what was intended."""
+
+    name: str
+    map: RoadMap
+    actors: list[Actor]
+    route: list[str]
+    intention: str
+    cause: str
+    duration_s: float
+    extras: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def ego(self) -> Actor:
+        return self.actors[0]
+
+
+def _pick(rng: np.random.Generator, mix: dict[str, float]) -> str:
+    keys = sorted(mix)
+    p = np.array([mix[k] for k in keys], dtype=float)
+    return keys[int(rng.choice(len(keys), p=p / p.sum()))]
+
+
+def _dims(rng: np.random.Generator, cls: str) -> tuple[float, float, float]:
+    length, width, height = DIMENSIONS[cls]
+    f = rng.uniform(0.9, 1.1)
+    return round(length * f, 3), round(width * rng.uniform(0.95, 1.05), 3), round(height * rng.uniform(0.95, 1.05), 3)
+
+
+def _stop_lines(m: RoadMap, route: list[str]) -> list[tuple[float, str]]:
+    out, s = [], 0.0
+    for lid in route:
+        lane = m.lanes[lid]
+        if lane.light is not None:
+            out.append((s, lane.light))
+        s += lane.path.length
+    return out
+
+
+def _random_route(m: RoadMap, rng: np.random.Generator, start: str) -> list[str]:
+    route = [start]
+    while m.lanes[route[-1]].successors and len(route) < 4:
+        route.append(m.lanes[route[-1]].successors[int(rng.integers(len(m.lanes[route[-1]].successors)))])
+    return route
+
+
+def generate_scene(knobs: Any, source: str, seed: int, index: int, name: str) -> Scene:
+    """Draw scene ``index`` of ``source`` (nuscenes|navsim). ``knobs``: the source's world config section."""
+    rng = np.random.default_rng([seed, 0 if source == "nuscenes" else 1, index])
+    duration = knobs.keyframes * 0.5
+    intention = _pick(rng, dict(knobs.command_mix))
+    n_lanes = int(rng.integers(knobs.lanes_min, knobs.lanes_max + 1))
+    limit = float(rng.uniform(*knobs.speed_limit))
+    v_init = limit * float(rng.uniform(0.75, 1.0))
+    t_event = float(rng.uniform(0.35, 0.6)) * duration  # when the cause reaches the ego
+    causes = {
+        "left": ["intersection_turn", "intersection_turn", "curve"],
+        "right": ["intersection_turn", "intersection_turn", "curve"],
+        "stop": ["red_light", "lead_brakes", "blocked", "pedestrian"],
+        "straight": ["free", "slower_lead", "intersection_green", "gentle_curve"],
+    }[intention]
+    cause = causes[int(rng.integers(len(causes)))]
+    arrive_dist = v_init * t_event  # ego distance to the event point at t = 0
+    ego_lane_idx = {"left": 0, "right": n_lanes - 1}.get(intention, int(rng.integers(n_lanes)))
+    shoulder = bool(rng.random() < 0.6)
+
+    if cause.startswith("intersection") or cause == "red_light":
+        arm = 140.0
+        green, yellow = float(rng.uniform(10, 16)), 3.0
+        cycle = (green, yellow, green + yellow + 2.0)
+        t_arr = arrive_dist / max(v_init, 1.0)
+        # Cycle position at the ego's arrival: inside green, or deep in red (c counts from the start of green).
+        c_arr = (
+            float(rng.uniform(green + yellow + 1.0, green + yellow + 3.0))
+            if cause == "red_light"
+            else float(rng.uniform(min(2.0, green - 4), green - 3.0))
+        )
+        local = intersection_road(n_lanes, arm, False, limit, cycle, phase=t_arr - c_arr)
+        inbound = [
+            lid
+            for lid, ln in local.lanes.items()
+            if ln.layer == "LANE" and _arm_of(ln.path) == 2 and _inbound(ln.path)
+        ]
+        inbound.sort(key=lambda lid: -abs(local.lanes[lid].path.xy[0, 1]))  # leftmost (nearest centre) last
+        inbound = inbound[::-1]
+        start = inbound[ego_lane_idx]
+        turn = intention if intention in ("left", "right") else "straight"
+        conn = next(c for c in local.lanes[start].successors if local.lanes[c].turn == turn)
+        route = [start, conn, local.lanes[conn].successors[0]]
+        s_event = local.lanes[start].path.length
+    else:
+        length = 260.0
+        angle = 0.0
+        if cause == "curve":
+            angle = float(rng.uniform(1.2, 1.6)) * (1 if intention == "left" else -1)
+        elif cause == "gentle_curve":
+            angle = float(rng.uniform(-0.3, 0.3))
+        local = linear_road(n_lanes, length, angle, shoulder, limit)
+        fwd = [lid for lid, ln in local.lanes.items() if abs(ln.path.yaw[0]) < math.pi / 2]
+        fwd.sort(key=lambda lid: -local.lanes[lid].path.xy[0, 1])  # nearest the centre line first
+        start = fwd[ego_lane_idx]
+        route = [start]
+        s_event = length / 3 + (length / 6 if cause == "curve" else 0.0)
+    # Ego starts so that it reaches the event point near t_event.
+    s0 = max(5.0, s_event - arrive_dist)
+    if cause == "curve":
+        s0 = max(5.0, s_event - arrive_dist - 20.0)
+    pose = (float(rng.uniform(-500, 500)), float(rng.uniform(-500, 500)), float(rng.uniform(-math.pi, math.pi)))
+    m = transform_map(local, pose)
+    ego_path = m.route_path(route)
+    e = EGO[source]
+    ego = Actor(
+        "ego",
+        "car",
+        e["length"],
+        e["width"],
+        e["height"],
+        ego_path,
+        s0,
+        v_init,
+        limit,
+        stop_lines=_stop_lines(m, route),
+        centre_offset=e["centre_offset"],
+    )
+    actors = [ego]
+    uid = iter(range(1, 10_000))
+
+    def add(cls, path, s, v, v0, behaviour="drive", **kw):
+        length_, width_, height_ = _dims(rng, cls)
+        actors.append(Actor(f"a{next(uid)}", cls, length_, width_, height_, path, s, v, v0, behaviour, **kw))
+        return actors[-1]
+
+    # --- the cause -------------------------------------------------------------------------------------------------
+    front0 = s0 + e["centre_offset"] + e["length"] / 2
+    if cause in ("lead_brakes", "slower_lead"):
+        gap = v_init * float(rng.uniform(1.5, 2.5)) + 6.0
+        cls = "car" if cause == "lead_brakes" else _pick(rng, {"truck": 0.35, "bus": 0.25, "car": 0.2, "bicycle": 0.2})
+        v_lead = v_init if cause == "lead_brakes" else limit * float(rng.uniform(0.3, 0.6))
+        if cls == "bicycle":
+            v_lead = float(rng.uniform(4.0, 6.0))
+        lead = add(cls, ego_path, front0 + gap + DIMENSIONS[cls][0] / 2, v_lead, v_lead)
+        if cause == "lead_brakes":
+            lead.stop_t = t_event * float(rng.uniform(0.6, 1.0))
+    elif cause == "blocked":
+        cls = _pick(rng, {"car": 0.6, "truck": 0.3, "bus": 0.1})
+        add(cls, ego_path, front0 + arrive_dist + 10.0, 0.0, 0.0, "stopped")
+    elif cause == "pedestrian":
+        s_cross = front0 + arrive_dist + 8.0
+        cx, cy, cyaw = ego_path.pose(s_cross)
+        side = 1.0 if rng.random() < 0.5 else -1.0
+        n = np.array([-math.sin(cyaw), math.cos(cyaw)]) * side
+        half = n_lanes * LANE_WIDTH + 3.0
+        p_start = np.array([cx, cy]) - n * (half + 2 * LANE_WIDTH) * 0.6
+        cross = Path.from_points([p_start + n * k for k in np.linspace(0, 2 * half + 4, 12)])
+        v_ped = float(rng.uniform(1.2, 1.6))
+        # Enter the ego lane about 1.5 s before the ego would reach the crossing.
+        d_to_lane = float(np.hypot(*(np.array([cx, cy]) - p_start))) - LANE_WIDTH
+        start_t = max(0.0, t_event - 1.5 - d_to_lane / v_ped)
+        add("pedestrian", cross, 0.0, 0.0, v_ped, "walk", start_t=start_t)
+    # --- background traffic ----------------------------------------------------------------------------------------
+    for lid, lane in m.lanes.items():
+        if lane.layer != "LANE":
+            continue
+        if (cause.startswith("intersection") or cause == "red_light") and not _inbound_global(lane, m):
+            continue  # spawn only on inbound lanes; they flow through the intersection
+        mean_gap = 100.0 / max(knobs.traffic_density, 1e-3)
+        s = float(rng.exponential(mean_gap))
+        route_l = _random_route(m, rng, lid)
+        path = m.route_path(route_l)
+        while s < lane.path.length - 5:
+            cls = _pick(rng, VEHICLE_MIX)
+            if lid == start and abs(s - s0) < 12.0 + v_init * 1.5:
+                s += mean_gap * 0.5
+                continue
+            v = limit * float(rng.uniform(0.85, 1.05))
+            agent = add(cls, path, s, v, v, stop_lines=_stop_lines(m, route_l))
+            if lid == start and s > s0:
+                agent.v = agent.v0 = limit  # traffic in the ego lane ahead does not hold the ego up
+            s += DIMENSIONS[cls][0] + float(rng.exponential(mean_gap)) + 8.0
+    for sh in m.shoulders:
+        s = float(rng.exponential(100.0 / max(knobs.parked_density, 1e-3)))
+        while s < sh.length - 5:
+            add(_pick(rng, {"car": 0.85, "truck": 0.15}), sh, s, 0.0, 0.0, "parked")
+            s += 7.0 + float(rng.exponential(100.0 / max(knobs.parked_density, 1e-3)))
+    for walk in m.sidewalks:
+        s = float(rng.exponential(100.0 / max(knobs.pedestrian_density, 1e-3)))
+        while s < walk.length - 2:
+            v = float(rng.uniform(0.9, 1.6)) * (1 if rng.random() < 0.85 else 0.0)
+            add("pedestrian", walk, s, v, v, "walk", lat=float(rng.uniform(-0.8, 0.8)))
+            s += float(rng.exponential(100.0 / max(knobs.pedestrian_density, 1e-3))) + 1.0
+    if rng.random() < knobs.cyclist_rate:
+        cls = "bicycle" if rng.random() < 0.7 else "motorcycle"
+        v = float(rng.uniform(3.5, 6.0))
+        add(cls, ego_path, front0 + float(rng.uniform(10, 40)), v, v, lat=-(LANE_WIDTH / 2 - 0.7))
+    return Scene(
+        name,
+        m,
+        _drop_overlaps(actors),
+        route,
+        intention,
+        cause,
+        duration,
+        {"speed_limit": limit, "buildings": _buildings(m, rng)},
+    )
+
+
+def _buildings(m: RoadMap, rng: np.random.Generator) -> list[tuple[float, float, float, float, float, float]]:
+    """Decor boxes (x, y, yaw, length, width, height) set back behind the sidewalks (right of each walk path)."""
+    out = []
+    for walk in m.sidewalks:
+        s = float(rng.uniform(8, 20))
+        while s < walk.length - 10:
+            length, depth, height = (float(v) for v in rng.uniform([8, 8, 6], [18, 14, 22]))
+            x, y, yaw = walk.pose(s + length / 2)
+            back = 2.0 + depth / 2 + float(rng.uniform(0, 4))
+            out.append((x + back * math.sin(yaw), y - back * math.cos(yaw), yaw, length, depth, height))
+            s += length + float(rng.uniform(2, 12))
+    return out
+
+
+def _arm_of(path: Path) -> int:
+    """Arm index (0 E, 1 N, 2 W, 3 S) of a local-frame lane from the direction of its farthest point."""
+    far = path.xy[np.argmax(np.hypot(path.xy[:, 0], path.xy[:, 1]))]
+    return int(round(math.atan2(far[1], far[0]) / (math.pi / 2))) % 4
+
+
+def _inbound(path: Path) -> bool:
+    return float(np.hypot(*path.xy[-1])) < float(np.hypot(*path.xy[0]))
+
+
+def _inbound_global(lane, m: RoadMap) -> bool:
+    return any(m.lanes[s].layer == "LANE_CONNECTOR" for s in lane.successors)
+
+
+def _drop_overlaps(actors: list[Actor]) -> list[Actor]:
+    """Remove agents whose footprint starts overlapping an earlier actor (the ego and the cause come first)."""
+    kept: list[Actor] = []
+    for a in actors:
+        p = a.pose()
+        r = 0.5 * math.hypot(a.length, a.width)
+        if all(math.hypot(*(p[:2] - k.pose()[:2])) > r + 0.5 * math.hypot(k.length, k.width) + 0.5 for k in kept):
+            kept.append(a)
+    return kept
