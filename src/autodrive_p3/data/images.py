@@ -1,0 +1,52 @@
+"""Reading camera images and writing model-input frames (JPEG), with errors that name the file.
+
+Example:
+    >>> import tempfile, pathlib
+    >>> from PIL import Image
+    >>> d = pathlib.Path(tempfile.mkdtemp())
+    >>> Image.new("RGB", (160, 90), (10, 20, 30)).save(d / "a.jpg")
+    >>> save_frame(load_image(d / "a.jpg").resize((16, 9)), d / "out" / "b.jpg", 90)
+    >>> Image.open(d / "out" / "b.jpg").size
+    (16, 9)
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from PIL import Image, UnidentifiedImageError
+
+
+class ImageError(ValueError):
+    """A camera image is missing or unreadable; the message names the file."""
+
+
+def load_image(path: str | Path) -> Image.Image:
+    """An RGB image, fully decoded (so a truncated file fails here, naming it)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ImageError(f"{path}: image file not found")
+    try:
+        with Image.open(path) as im:
+            return im.convert("RGB")
+    except (UnidentifiedImageError, OSError, SyntaxError) as e:
+        raise ImageError(f"{path}: not a readable image ({e})") from e
+
+
+def save_frame(image: Image.Image, path: str | Path, quality: int) -> None:
+    """Write a JPEG atomically (temp file + rename), creating the folder."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    image.save(tmp, format="JPEG", quality=quality)
+    os.replace(tmp, path)
+
+
+def repo_relative(path: str | Path) -> str:
+    """``path`` relative to the working directory (the repo root for stages) when inside it, else absolute."""
+    p = Path(path).absolute()
+    try:
+        return p.relative_to(Path.cwd()).as_posix()
+    except ValueError:
+        return p.as_posix()
