@@ -30,5 +30,86 @@ app.add_typer(score_app, name="score")
 # Commands are added to these groups (and to `app`) by the modules that own them, below.
 
 
+def _bar(desc: str, unit: str):
+    """A tqdm bar driven by the builders' ``progress(n, total)`` callback."""
+    from tqdm import tqdm
+
+    bar = tqdm(desc=desc, unit=unit)
+
+    def update(n: int, total: int) -> None:
+        if bar.total != total:
+            bar.total = total
+            bar.refresh()
+        bar.update(n)
+
+    return bar, update
+
+
+def _rules(params: Path):
+    from autodrive_p3.config import load_params
+
+    return load_params(params).build_data
+
+
+@build_app.command("nuscenes")
+def build_nuscenes_cmd(
+    dataroot: Path = typer.Option(..., help="nuScenes dataroot (holds <version>/, samples/, maps/, can_bus/)"),
+    version: str = typer.Option(..., help="version folder, e.g. v1.0-mini"),
+    split: str = typer.Option(..., help="devkit split (train, val, mini_train, mini_val, ...) or 'all'"),
+    out: Path = typer.Option(..., help="samples Parquet file to write"),
+    label: str = typer.Option("", help="P3 split column (default: test for val splits, else train)"),
+    occupancy: Path = typer.Option(None, help="collision GT file (default: <out folder>/occupancy.parquet)"),
+    frames: Path = typer.Option(None, help="frame folder (default: <out folder>/frames)"),
+    params: Path = typer.Option(Path("params.yaml"), help="labelling rules from its build_data section"),
+) -> None:
+    """Build P3 samples + collision GT from a nuScenes-format dataroot (through the official devkit)."""
+    from autodrive_p3.data.build import nuscenes_to_files, rules_from
+    from autodrive_p3.data.nuscenes import default_label
+
+    cfg = _rules(params)
+    bar, update = _bar(f"nuscenes {split}", "key frame")
+    with bar:
+        build = nuscenes_to_files(
+            dataroot,
+            version,
+            {label or default_label(split): split},
+            out,
+            occupancy or out.parent / "occupancy.parquet",
+            frames or out.parent / "frames",
+            rules_from(cfg),
+            update,
+        )
+    print(f"{len(build.samples)} samples -> {out}")
+
+
+@build_app.command("navsim")
+def build_navsim_cmd(
+    root: Path = typer.Option(..., help="NAVSIM root (holds navsim_logs/, sensor_blobs/, optional metric_cases/)"),
+    split: str = typer.Option(..., help="navsim_logs folder, e.g. test, trainval, mini"),
+    out: Path = typer.Option(..., help="samples Parquet file to write"),
+    label: str = typer.Option("", help="P3 split column (default: test if the folder name says test/val)"),
+    frames: Path = typer.Option(None, help="frame folder (default: <out folder>/frames)"),
+    params: Path = typer.Option(Path("params.yaml"), help="labelling rules from its build_data section"),
+) -> None:
+    """Build P3 samples from NAVSIM logs + sensor blobs (log pickles read with a restricted unpickler)."""
+    from autodrive_p3.data.build import navsim_to_files, rules_from
+
+    cfg = _rules(params)
+    label = label or ("test" if "test" in split or "val" in split else "train")
+    bar, update = _bar(f"navsim {split}", "log")
+    with bar:
+        build = navsim_to_files(
+            root,
+            {label: split},
+            out,
+            frames or out.parent / "frames",
+            rules_from(cfg),
+            cfg.navsim_frame_interval,
+            cfg.large_vehicle_length_m,
+            update,
+        )
+    print(f"{len(build.samples)} samples -> {out}")
+
+
 if __name__ == "__main__":
     app()

@@ -25,6 +25,8 @@ from typing import Any, Literal
 
 import yaml
 
+from autodrive_p3.data.keyobjects import ActionRule, CommandRule, KeyObjectRule
+
 PARAMS_FILE = "params.yaml"
 
 
@@ -65,11 +67,53 @@ class TrackingConfig:
 
 
 @dataclass(frozen=True)
+class BuildDataConfig:
+    """P3 data build (stage ``build_data``): which splits of the world roots, and the labelling rules."""
+
+    nuscenes_version: str  # version folder of the nuScenes dataroot (v1.0-trainval, v1.0-mini, ...)
+    nuscenes_splits: dict[str, str]  # P3 split (train/val/test) -> devkit split name or "all"
+    navsim_splits: dict[str, str]  # P3 split -> navsim_logs/<folder>
+    navsim_frame_interval: int  # every n-th eligible NAVSIM frame becomes a sample (navtest: 1)
+    large_vehicle_length_m: float  # NAVSIM "vehicle" boxes longer than this are trucks
+    jpeg_quality: int  # of the stored model-input frames
+    command: CommandRule
+    keyobjects: KeyObjectRule
+    action: ActionRule
+
+    def __post_init__(self) -> None:
+        from autodrive_p3.types import SPLITS
+
+        for name in ("nuscenes_splits", "navsim_splits"):
+            bad = sorted(set(getattr(self, name)) - set(SPLITS))
+            if bad:
+                raise ValueError(f"{name}: {bad[0]!r} is not a P3 split {SPLITS}")
+        if self.navsim_frame_interval < 1:
+            raise ValueError(f"navsim_frame_interval must be >= 1, got {self.navsim_frame_interval}")
+        if not 1 <= self.jpeg_quality <= 100:
+            raise ValueError(f"jpeg_quality must be in 1..100, got {self.jpeg_quality}")
+
+
+@dataclass(frozen=True)
+class DatasetReportConfig:
+    """Dataset statistics (stage ``dataset_report``): the paper appendix tables and plots."""
+
+    paper_column: Literal["auto", "on", "off"]  # auto: the paper's numbers only when the data is real
+    near_m: float  # NAVSIM position bins: distance <= near_m is Near ...
+    middle_m: float  # ... <= middle_m Middle, farther Far
+
+    def __post_init__(self) -> None:
+        if not 0 < self.near_m < self.middle_m:
+            raise ValueError(f"expected 0 < near_m < middle_m, got {self.near_m}, {self.middle_m}")
+
+
+@dataclass(frozen=True)
 class Params:
     """The whole of params.yaml."""
 
     common: CommonConfig
     tracking: TrackingConfig
+    build_data: BuildDataConfig
+    dataset_report: DatasetReportConfig
     # Stage sections are added here as stages land; params.yaml and this class must agree key for key.
 
 
@@ -202,6 +246,8 @@ def flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 
 
 __all__ = [
+    "BuildDataConfig",
+    "DatasetReportConfig",
     "CommonConfig",
     "ConfigError",
     "Params",

@@ -36,7 +36,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from nuscenes.utils.geometry_utils import view_points
 
 from autodrive_p3.frames import wrap_angle
 
@@ -160,6 +159,8 @@ def project_box(corners_cam: np.ndarray, intrinsic: np.ndarray, near: float = 0.
     >>> [round(v, 1) for v in project_box(cube, k)]
     [38.9, 38.9, 61.1, 61.1]
     """
+    from nuscenes.utils.geometry_utils import view_points  # lazy: importing the devkit costs ~2 s
+
     pts = np.asarray(corners_cam, dtype=float)
     z = pts[2]
     keep = [pts[:, i] for i in range(pts.shape[1]) if z[i] >= near]

@@ -191,9 +191,12 @@ def build_navsim(
     label: str | None = None,
     frame_interval: int = 1,
     large_vehicle_length_m: float = 6.5,
-    progress: Callable[[int], None] | None = None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> Build:
-    """Samples of every log of ``navsim_logs/<split>``; ``label`` is the P3 split (default from the folder name)."""
+    """Samples of every log of ``navsim_logs/<split>``; ``label`` is the P3 split (default from the folder name).
+
+    ``progress(1, n_logs)`` is called after each log.
+    """
     root = Path(root)
     log_dir = root / "navsim_logs" / split
     logs = sorted(log_dir.glob("*.pkl"))
@@ -224,7 +227,7 @@ def build_navsim(
         build.count("navsim_logs")
         build.count("navsim_log_frames", len(frames))
         if progress:
-            progress(len(frames))
+            progress(1, len(logs))
     build.count("navsim_frames_written", len(ctx["written"]))
     return build
 

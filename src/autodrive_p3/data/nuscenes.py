@@ -254,11 +254,11 @@ def build_nuscenes(
     frames_dir: str | Path,
     rules: Rules,
     label: str | None = None,
-    progress: Callable[[int], None] | None = None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> Build:
     """Samples and collision GT of every eligible key frame of ``split``; frames are written under ``frames_dir``.
 
-    ``progress(n)`` is called with the number of key frames done in each scene (for a progress bar).
+    ``progress(n, total)`` is called after each scene with its number of key frames and the split's total.
     """
     dataroot = Path(dataroot)
     nusc = open_nuscenes(dataroot, version)
@@ -269,6 +269,7 @@ def build_nuscenes(
     can_speed = _CanSpeed(dataroot)
     build = Build()
     written: set[str] = set()
+    total = sum(int(s.get("nbr_samples", 0)) for s in scenes)
     n_past, n_fut = HISTORY["nuscenes"], HORIZON["nuscenes"]
     for scene in scenes:
         samples, token = [], scene["first_sample_token"]
@@ -297,7 +298,7 @@ def build_nuscenes(
             )
         build.count("nuscenes_key_frames", len(samples))
         if progress:
-            progress(len(samples))
+            progress(len(samples), total)
     build.count("nuscenes_scenes", len(scenes))
     build.count("nuscenes_frames_written", len(written))
     return build
