@@ -69,7 +69,7 @@ def test_known_box_and_action(build):
     lead = min(s.key_objects, key=lambda o: abs(o.distance - 14.06))
     # Lead car: 15 m ahead of the ego = 14.06 m from LIDAR_TOP (0.94 m ahead of the ego origin); near face 15 - 1.7
     # (camera) - 2 (half length) = 11.3 m from the camera, 2 m wide and 1.6 m tall, centred on the optical axis.
-    # At f = 80 px on 160x90, resized x2.8 to 448x252: x = 224 +- 2.8 * 80 * 1 / 11.3, y = 126 +- 2.8 * 80 * 0.8 / 11.3.
+    # f = 80 px on 160x90, resized x2.8 to 448x252: x = 224 +- 2.8 * 80 * 1 / 11.3, y = 126 +- 2.8 * 80 * 0.8 / 11.3
     half_w, half_h = 2.8 * 80 * 1.0 / 11.3, 2.8 * 80 * 0.8 / 11.3
     assert lead.label == "car" and lead.action == "straight"
     assert lead.distance == pytest.approx(14.06)
