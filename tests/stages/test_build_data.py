@@ -1,0 +1,76 @@
+"""build_data and dataset_report stages on the hand-built fixtures placed as a world under tmp_path."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import pytest
+
+from autodrive_p3.config import load_params
+from autodrive_p3.data.occupancy import read_occupancy
+from autodrive_p3.data.store import read_samples
+from stages import build_data, dataset_report
+from tests.conftest import REPO_ROOT
+from tests.fixtures import navsim_tiny, nuscenes_tiny
+
+
+@pytest.fixture
+def params(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path}/mlflow.db")
+    nuscenes_tiny.make_nuscenes(tmp_path / "data" / "world" / "nuscenes", version="v1.0-p3synth")
+    navsim_tiny.make_navsim(tmp_path / "data" / "world" / "navsim")
+    p = load_params(REPO_ROOT / "params.yaml")
+    cfg = dataclasses.replace(
+        p.build_data,
+        nuscenes_version="v1.0-p3synth",  # not an official version: the report treats the data as synthetic
+        nuscenes_splits={"train": "mini_train"},
+        navsim_splits={"test": navsim_tiny.SPLIT},
+    )
+    return dataclasses.replace(p, build_data=cfg)
+
+
+def test_build_data_then_dataset_report(params, tmp_path):
+    metrics = build_data.main(params)
+    assert metrics["nuscenes_samples_train"] == 2 and metrics["navsim_samples_test"] == 3
+    nus = read_samples(tmp_path / "data/p3/nuscenes/samples.parquet")
+    nav = read_samples(tmp_path / "data/p3/navsim/samples.parquet")
+    assert [s.split for s in nus] == ["train"] * 2 and [s.split for s in nav] == ["test"] * 3
+    # frames are repo-relative paths that exist
+    assert nus[0].frames[0].startswith("data/p3/nuscenes/frames/") and (tmp_path / nus[0].frames[0]).is_file()
+    assert nav[0].frames[0].startswith("data/p3/navsim/frames/") and (tmp_path / nav[0].frames[0]).is_file()
+    occ = read_occupancy(tmp_path / "data/p3/nuscenes/occupancy.parquet")
+    assert [r["metric_ref"] for r in occ] == [s.metric_ref for s in nus]
+    assert json.loads((tmp_path / "reports/build_data/metrics.json").read_text()) == pytest.approx(metrics)
+
+    report = dataset_report.main(params)
+    assert report["nuscenes_frames"] == 2 and report["navsim_frames"] == 3
+    md = (tmp_path / "reports/dataset_report/dataset_report.md").read_text()
+    assert "Key objects per frame" in md and "Key-object positions" in md
+    assert "| paper |" not in md  # synthetic data: no paper column
+    assert (tmp_path / "reports/dataset_report/nuscenes.png").stat().st_size > 0
+    on = dataclasses.replace(params, dataset_report=dataclasses.replace(params.dataset_report, paper_column="on"))
+    dataset_report.main(on)
+    md = (tmp_path / "reports/dataset_report/dataset_report.md").read_text()
+    assert "| paper | 8187 | 9926 | 5121 | 1081 | 76 | 12 | 0.97 |" in md
+
+
+def test_cli_build_commands(tmp_path):
+    from typer.testing import CliRunner
+
+    from autodrive_p3.cli import app
+
+    nuscenes_tiny.make_nuscenes(tmp_path / "nus")
+    navsim_tiny.make_navsim(tmp_path / "nav")
+    params = str(REPO_ROOT / "params.yaml")
+    runner = CliRunner()
+    r = runner.invoke(app, ["build", "nuscenes", "--dataroot", str(tmp_path / "nus"), "--version",
+                            nuscenes_tiny.VERSION, "--split", "mini_train", "--out", str(tmp_path / "o/n.parquet"),
+                            "--params", params])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    assert len(read_samples(tmp_path / "o/n.parquet")) == 2 and (tmp_path / "o/occupancy.parquet").is_file()
+    r = runner.invoke(app, ["build", "navsim", "--root", str(tmp_path / "nav"), "--split", navsim_tiny.SPLIT,
+                            "--out", str(tmp_path / "v/s.parquet"), "--params", params])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    assert [s.split for s in read_samples(tmp_path / "v/s.parquet")] == ["train"] * 3
