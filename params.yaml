@@ -17,8 +17,8 @@ tracking:
 build_data:
   nuscenes_version: v1.0-p3synth  # version folder under data/world/nuscenes (real data: v1.0-trainval)
   nuscenes_splits:                # P3 split -> nuscenes-devkit split (create_splits_scenes) or "all"
-    train: mini_train
-    test: mini_val
+    train: train                  # the paper trains on nuScenes train ...
+    test: val                     # ... and tests on nuScenes val
   navsim_splits:                  # P3 split -> data/world/navsim/navsim_logs/<folder>
     train: trainval
     test: test

@@ -111,5 +111,26 @@ def build_navsim_cmd(
     print(f"{len(build.samples)} samples -> {out}")
 
 
+@app.command()
+def show(
+    sample_id: str,
+    out: Path = typer.Option(None, help="PNG to write (default: reports/show/<SAMPLE_ID>.png)"),
+    world: Path = typer.Option(
+        None,
+        help="dataset roots <world>/{nuscenes,navsim} for the calibration "
+        "(default: <data_dir>/world; 'none' skips the trajectory projection)",
+    ),  # fmt: skip
+    params: Path = typer.Option(Path("params.yaml"), help="data_dir and nuScenes version from here"),
+) -> None:
+    """A PNG of one sample: frames, key-object boxes and labels, GT trajectory on the front image, and a BEV."""
+    from autodrive_p3.config import load_params
+    from autodrive_p3.data.show import show as show_sample
+
+    p = load_params(params)
+    data_dir = Path(p.common.data_dir)
+    roots = None if str(world) == "none" else (world or data_dir / "world")
+    print(show_sample(sample_id, data_dir, roots, p.build_data.nuscenes_version, out))
+
+
 if __name__ == "__main__":
     app()

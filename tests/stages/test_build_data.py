@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 
+import numpy as np
 import pytest
 
 from autodrive_p3.config import load_params
@@ -74,3 +75,21 @@ def test_cli_build_commands(tmp_path):
                             "--out", str(tmp_path / "v/s.parquet"), "--params", params])  # fmt: skip
     assert r.exit_code == 0, r.output
     assert [s.split for s in read_samples(tmp_path / "v/s.parquet")] == ["train"] * 3
+
+
+@pytest.mark.parametrize(("source", "sample_id"), [("nuscenes", "s06"), ("navsim", navsim_tiny.token(3))])
+def test_show_renders_a_png_with_the_projected_trajectory(params, tmp_path, source, sample_id):
+    from autodrive_p3.data.show import find_sample, navsim_trajectory_pixels, nuscenes_trajectory_pixels, show
+
+    build_data.main(params)
+    sample = find_sample(sample_id, [tmp_path / "data/p3" / source / "samples.parquet"])
+    world = tmp_path / "data/world"
+    if source == "nuscenes":
+        px = nuscenes_trajectory_pixels(sample, world / "nuscenes", "v1.0-p3synth")
+        assert px[:, 0] == pytest.approx(224.0)  # straight ahead: on the image's vertical centre line
+    else:
+        px = navsim_trajectory_pixels(sample, world / "navsim")
+        assert px[:, 0] == pytest.approx((108 + 96) * 672 / 408)  # centre of CAM_F0 in the stitched frame
+    assert np.all(np.diff(px[:, 1]) < 0)  # farther waypoints are higher in the image
+    out = show(sample_id, tmp_path / "data", world, "v1.0-p3synth", tmp_path / "show.png")
+    assert out.stat().st_size > 10_000
