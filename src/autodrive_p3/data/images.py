@@ -22,13 +22,19 @@ class ImageError(ValueError):
     """A camera image is missing or unreadable; the message names the file."""
 
 
-def load_image(path: str | Path) -> Image.Image:
-    """An RGB image, fully decoded (so a truncated file fails here, naming it)."""
+def load_image(path: str | Path, draft: tuple[int, int] | None = None) -> Image.Image:
+    """An RGB image, fully decoded (so a truncated file fails here, naming it).
+
+    ``draft`` = (W, H) lets the JPEG decoder scale by 1/2, 1/4 or 1/8 while decoding, to the smallest size still
+    >= (W, H): 3-4x faster for frames that are downsized anyway.
+    """
     path = Path(path)
     if not path.is_file():
         raise ImageError(f"{path}: image file not found")
     try:
         with Image.open(path) as im:
+            if draft is not None:
+                im.draft("RGB", draft)
             return im.convert("RGB")
     except (UnidentifiedImageError, OSError, SyntaxError) as e:
         raise ImageError(f"{path}: not a readable image ({e})") from e

@@ -325,7 +325,7 @@ def _one(nusc, dataroot, scene, samples, lidar, s2g, anns, i, rules, label, can_
         cam_sd = _channel(nusc, samples[j], "CAM_FRONT")
         out = Path(frames_dir) / f"{cam_sd['token']}.jpg"
         if cam_sd["token"] not in written:
-            img = load_image(dataroot / cam_sd["filename"])
+            img = load_image(dataroot / cam_sd["filename"], draft=IMAGE_SIZE)
             save_frame(img.resize(IMAGE_SIZE, resample=Image.Resampling.BILINEAR), out, rules.jpeg_quality)
             written.add(cam_sd["token"])
         frames.append(repo_relative(out))
