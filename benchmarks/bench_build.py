@@ -148,8 +148,8 @@ def main() -> None:
         )
         est = per_kf * NUSCENES_KEY_FRAMES / 60
         print(
-            f"devkit import {import_s:.2f} s, table load {load_s:.2f} s; estimate for {NUSCENES_KEY_FRAMES} key frames on one "
-            f"process: {est:.1f} min (+ the table load of the real dataset)"
+            f"devkit import {import_s:.2f} s, table load {load_s:.2f} s; estimate for {NUSCENES_KEY_FRAMES} key "
+            f"frames on one process: {est:.1f} min (+ the table load of the real dataset)"
         )
 
 
