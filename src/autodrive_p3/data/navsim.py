@@ -54,7 +54,9 @@ OBJECT_STEPS = 6  # an object's action looks 3 s ahead
 _SAFE_GLOBALS = frozenset(
     {("builtins", n) for n in ("set", "frozenset", "complex", "bytearray", "bytes", "slice", "range")}
     | {(m, n) for m in ("numpy.core.multiarray", "numpy._core.multiarray") for n in ("_reconstruct", "scalar")}
+    | {(m, "_frombuffer") for m in ("numpy.core.numeric", "numpy._core.numeric")}  # arrays under protocol 5
     | {("numpy", "ndarray"), ("numpy", "dtype")}
+    | {("_codecs", "encode")}  # protocol <= 2 stores bytes (numpy buffers) as latin-1 text; a pure conversion
 )
 
 
@@ -324,12 +326,17 @@ def _boxes(frame: dict, where: str) -> tuple[np.ndarray, list[str], list[str], n
 def _key_objects(log, frames, i, ego_future, stitch, ctx, build) -> list[KeyObject]:
     rules, kr = ctx["rules"], ctx["rules"].keyobjects
     where = f"{log}: frame {i}"
+    if "anns" not in frames[i]:  # the private test split ships without annotations
+        build.count("navsim_frames_without_anns")
+        return []
     boxes, names, tracks, vel = _boxes(frames[i], where)
     origin = _pose(frames[i], where)
     cams = {c: _ego_to_cam(frames[i], c, where) for c in CAMERAS}
     futures: dict[str, list[np.ndarray]] = {t: [] for t in tracks}
     alive = set(tracks)
     for j in range(i + 1, min(i + 1 + OBJECT_STEPS, len(frames))):
+        if "anns" not in frames[j]:
+            break
         fb, _, ft, _ = _boxes(frames[j], f"{log}: frame {j}")
         pose_j = _pose(frames[j], f"{log}: frame {j}")
         idx = {t: k for k, t in enumerate(ft)}

@@ -114,11 +114,13 @@ def test_restricted_unpickler_refuses_a_malicious_pickle(tmp_path):
 
 
 @pytest.mark.parametrize("obj", [[{"a": np.arange(3), "b": (1, 2.0, "s", None, {1, 2})}], [{"x": np.float64(1.5)}]])
-def test_restricted_unpickler_reads_builtins_and_numpy(tmp_path, obj):
+@pytest.mark.parametrize("protocol", [2, 4, 5])  # protocol 5 pickles arrays through numpy's _frombuffer
+def test_restricted_unpickler_reads_builtins_and_numpy(tmp_path, obj, protocol):
     log = tmp_path / "ok.pkl"
-    log.write_bytes(pickle.dumps(obj))
+    log.write_bytes(pickle.dumps(obj, protocol=protocol))
     out = load_log(log)
     assert out[0].keys() == obj[0].keys()
+    np.testing.assert_array_equal(next(iter(out[0].values())), next(iter(obj[0].values())))
 
 
 def test_restricted_unpickler_refuses_other_classes(tmp_path):
@@ -150,6 +152,20 @@ def test_missing_field_names_file_frame_and_field(root, tmp_path):
     path.write_bytes(pickle.dumps(frames))
     with pytest.raises(DatasetError, match=rf"{fx.LOG}\.pkl: frame 3: missing field 'ego_dynamic_state'"):
         build_navsim(bad, fx.SPLIT, tmp_path / "f", RULES)
+
+
+def test_stop_command_and_frames_without_annotations(root, tmp_path):
+    still = tmp_path / "root"
+    shutil.copytree(root, still)
+    path = still / "navsim_logs" / fx.SPLIT / f"{fx.LOG}.pkl"
+    frames = pickle.loads(path.read_bytes())
+    for f in frames:
+        f["ego2global_translation"] = np.array([100.0, 0.0, 0.0])  # parked: the one-hot says forward, ego stops
+        del f["anns"]
+    path.write_bytes(pickle.dumps(frames))
+    b = build_navsim(still, fx.SPLIT, tmp_path / "f", RULES)
+    assert {s.command for s in b.samples} == {"stop"}
+    assert all(s.key_objects == () for s in b.samples) and b.stats["navsim_frames_without_anns"] == 3
 
 
 def test_missing_image_names_the_file(root, tmp_path):
