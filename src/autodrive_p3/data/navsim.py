@@ -52,7 +52,7 @@ COMMAND_ONE_HOT = ("left", "straight", "right", "straight")  # navsim (left, for
 OBJECT_STEPS = 6  # an object's action looks 3 s ahead
 
 _SAFE_GLOBALS = frozenset(
-    {(m, n) for m in ("builtins", "__builtin__") for n in ("set", "frozenset", "complex", "bytearray", "slice", "range")}
+    {(m, n) for m in ("builtins", "__builtin__") for n in ("set", "frozenset", "complex", "bytes", "bytearray", "slice", "range")}
     | {(m, n) for m in ("numpy.core.multiarray", "numpy._core.multiarray") for n in ("_reconstruct", "scalar")}
     | {(m, "_frombuffer") for m in ("numpy.core.numeric", "numpy._core.numeric")}  # arrays under protocol 5
     | {("numpy", "ndarray"), ("numpy", "dtype")}
