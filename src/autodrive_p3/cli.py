@@ -57,7 +57,7 @@ def build_nuscenes_cmd(
     version: str = typer.Option(..., help="version folder, e.g. v1.0-mini"),
     split: str = typer.Option(..., help="devkit split (train, val, mini_train, mini_val, ...) or 'all'"),
     out: Path = typer.Option(..., help="samples Parquet file to write"),
-    label: str = typer.Option("", help="P3 split column (default: test for val splits, else train)"),
+    label: str = typer.Option("", help="P3 split column (default: test for val, mini_val and test, else train)"),
     occupancy: Path = typer.Option(None, help="collision GT file (default: <out folder>/occupancy.parquet)"),
     frames: Path = typer.Option(None, help="frame folder (default: <out folder>/frames)"),
     params: Path = typer.Option(Path("params.yaml"), help="labelling rules from its build_data section"),
@@ -87,15 +87,18 @@ def build_navsim_cmd(
     root: Path = typer.Option(..., help="NAVSIM root (holds navsim_logs/, sensor_blobs/, optional metric_cases/)"),
     split: str = typer.Option(..., help="navsim_logs folder, e.g. test, trainval, mini"),
     out: Path = typer.Option(..., help="samples Parquet file to write"),
-    label: str = typer.Option("", help="P3 split column (default: test if the folder name says test/val)"),
+    label: str = typer.Option(
+        "", help="P3 split column (default: test if the folder name contains 'test', else train)"
+    ),
     frames: Path = typer.Option(None, help="frame folder (default: <out folder>/frames)"),
     params: Path = typer.Option(Path("params.yaml"), help="labelling rules from its build_data section"),
 ) -> None:
     """Build P3 samples from NAVSIM logs + sensor blobs (log pickles read with a restricted unpickler)."""
     from autodrive_p3.data.build import navsim_to_files, rules_from
+    from autodrive_p3.data.navsim import default_label
 
     cfg = _rules(params)
-    label = label or ("test" if "test" in split or "val" in split else "train")
+    label = label or default_label(split)
     bar, update = _bar(f"navsim {split}", "log")
     with bar:
         build = navsim_to_files(

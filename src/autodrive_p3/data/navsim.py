@@ -171,6 +171,15 @@ class _Stitcher:
         return (b[0] + o) * self.sx, b[1] * self.sy, (b[2] + o) * self.sx, b[3] * self.sy
 
 
+def default_label(split: str) -> str:
+    """P3 split column of a navsim_logs folder: ``test`` (navtest is drawn from it) or ``train`` (trainval, mini).
+
+    >>> [default_label(s) for s in ("trainval", "test", "private_test_e2e", "mini")]
+    ['train', 'test', 'test', 'train']
+    """
+    return "test" if "test" in split else "train"
+
+
 def metric_case_tokens(path: Path) -> set[str] | None:
     """Tokens of a ``metric_cases/<split>.jsonl`` file, or None if there is none."""
     if not path.is_file():
@@ -204,7 +213,7 @@ def build_navsim(
     logs = sorted(log_dir.glob("*.pkl"))
     if not logs:
         raise DatasetError(f"{log_dir}: no log pickles (*.pkl) found")
-    label = label or ("test" if "test" in split or "val" in split else "train")
+    label = label or default_label(split)
     cases = metric_case_tokens(root / "metric_cases" / f"{split}.jsonl")
     ctx = {
         "blobs": root / "sensor_blobs" / split,

@@ -19,8 +19,8 @@ LIDAR_TOP origins (t = -3.0 .. -0.5 s) in the same frame.
   6 future key frames in the current LIDAR_TOP frame, with ST-P3's ``seen`` flag.
 
 Split: ``split`` is a devkit split name (``create_splits_scenes``: train, val, mini_train, mini_val, ...) or
-``all``. The P3 ``split`` column is ``label`` (default: ``test`` for val splits, as the paper tests on nuScenes val,
-else ``train``).
+``all``. The P3 ``split`` column is ``label`` (default :func:`default_label`: ``test`` for val/mini_val/test, as the
+paper tests on nuScenes val, else ``train``).
 
 Bad input: a missing or malformed table raises :class:`DatasetError` naming the JSON file; a missing or corrupt image
 raises :class:`~autodrive_p3.data.images.ImageError` naming the jpg.
@@ -145,8 +145,12 @@ def scenes_of_split(nusc, split: str) -> list[dict]:
 
 
 def default_label(split: str) -> str:
-    """P3 split column for a devkit split: the paper trains on nuScenes train and tests on val."""
-    return "test" if "val" in split or "test" in split else "train"
+    """P3 split column for a devkit split: the paper trains on nuScenes train and tests on val.
+
+    >>> [default_label(s) for s in ("train", "mini_train", "val", "mini_val", "test", "all")]
+    ['train', 'train', 'test', 'test', 'test', 'train']
+    """
+    return "test" if split in ("val", "mini_val", "test") else "train"
 
 
 def _get(nusc, table: str, token: str, where: str) -> dict:
