@@ -13,3 +13,19 @@ tracking:
   uri: sqlite:///mlruns/mlflow.db  # relative to the repo root; MLFLOW_TRACKING_URI overrides
   experiment: autodrive-p3
   registered_model: autodrive-p3   # model registry name used by checkpoint promotion
+
+model:
+  base: tiny              # "tiny": build the tiny random Qwen2.5-VL below; else a local Qwen2.5-VL-3B-Instruct folder
+  tiny:                   # sizes of the tiny model (embedded default only; ignored for a local folder)
+    vocab_size: 2048      # upper bound of the BPE vocabulary trained on the training prompts + answers
+    hidden_size: 64       # language model width
+    intermediate_size: 128  # language model MLP width
+    num_hidden_layers: 2  # language model depth
+    num_attention_heads: 4  # head dim 16 (M-RoPE sections derived from it)
+    num_key_value_heads: 2  # grouped-query attention, as in Qwen2.5
+    max_position_embeddings: 4096  # prompt (~600) + answer tokens fit easily
+    vision_depth: 2       # vision transformer blocks (the last one attends globally)
+    vision_hidden_size: 32  # vision transformer width
+    vision_intermediate_size: 64  # vision MLP width
+    vision_num_heads: 2   # vision attention heads
+    frame_pixels: 112896  # processor min = max pixels: 448x252 and 672x168 frames are kept unresized

@@ -65,11 +65,58 @@ class TrackingConfig:
 
 
 @dataclass(frozen=True)
+class TinyModelConfig:
+    """Sizes of the embedded default's tiny Qwen2.5-VL (random weights); see :mod:`autodrive_p3.policy.tiny`."""
+
+    vocab_size: int  # upper bound of the BPE vocabulary trained on the prompts and answers
+    hidden_size: int
+    intermediate_size: int
+    num_hidden_layers: int
+    num_attention_heads: int
+    num_key_value_heads: int
+    max_position_embeddings: int
+    vision_depth: int
+    vision_hidden_size: int
+    vision_intermediate_size: int
+    vision_num_heads: int
+    frame_pixels: int  # processor min = max pixels of one frame (W x H of the stored frames)
+
+    def __post_init__(self) -> None:
+        if self.vocab_size < 300:
+            raise ValueError(f"vocab_size must be >= 300 (256 bytes + special tokens), got {self.vocab_size}")
+        if self.hidden_size % self.num_attention_heads:
+            raise ValueError("hidden_size must be divisible by num_attention_heads")
+        if (self.hidden_size // self.num_attention_heads) % 8:
+            raise ValueError("head dimension (hidden_size / num_attention_heads) must be a multiple of 8 (M-RoPE)")
+        if self.num_attention_heads % self.num_key_value_heads:
+            raise ValueError("num_attention_heads must be divisible by num_key_value_heads")
+        if self.vision_hidden_size % self.vision_num_heads or (self.vision_hidden_size // self.vision_num_heads) % 4:
+            raise ValueError("vision head dimension must be an integer multiple of 4 (2D rotary)")
+        if self.frame_pixels % (28 * 28):
+            raise ValueError(f"frame_pixels must be a multiple of 28 x 28 = 784, got {self.frame_pixels}")
+        if min(self.num_hidden_layers, self.vision_depth, self.max_position_embeddings) < 1:
+            raise ValueError("layer counts and max_position_embeddings must be >= 1")
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Which base VLM. ``base: tiny`` builds the tiny model; anything else is a local Qwen2.5-VL folder."""
+
+    base: str
+    tiny: TinyModelConfig
+
+    def __post_init__(self) -> None:
+        if not self.base:
+            raise ValueError("base must be 'tiny' or the path of a local Qwen2.5-VL folder")
+
+
+@dataclass(frozen=True)
 class Params:
     """The whole of params.yaml."""
 
     common: CommonConfig
     tracking: TrackingConfig
+    model: ModelConfig
     # Stage sections are added here as stages land; params.yaml and this class must agree key for key.
 
 
@@ -204,7 +251,9 @@ def flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 __all__ = [
     "CommonConfig",
     "ConfigError",
+    "ModelConfig",
     "Params",
+    "TinyModelConfig",
     "TrackingConfig",
     "flatten",
     "from_dict",

@@ -1,0 +1,54 @@
+"""Sample fixtures for tests: random small JPEG frames of the stored sizes and label-consistent fields."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from autodrive_p3.types import HISTORY, HORIZON, Sample
+
+FRAME_SIZE = {"nuscenes": (448, 252), "navsim": (672, 168)}
+N_FRAMES = {"nuscenes": 6, "navsim": 4}
+
+
+def make_sample(root: Path, source: str = "nuscenes", index: int = 0, split: str = "train", seed: int = 0) -> Sample:
+    """One sample whose frames are written under ``root`` (paths in the sample are relative to ``root``)."""
+    rng = np.random.default_rng(seed * 1000 + index)
+    w, h = FRAME_SIZE[source]
+    frames = []
+    for k in range(N_FRAMES[source]):
+        rel = f"data/p3/{source}/frames/{source}-{split}-{index}_{k}.jpg"
+        (root / rel).parent.mkdir(parents=True, exist_ok=True)
+        Image.fromarray(rng.integers(0, 255, (h, w, 3), dtype=np.uint8)).save(root / rel, quality=70)
+        frames.append(rel)
+    speed = float(rng.uniform(0, 10))
+    turn = float(rng.uniform(-0.3, 0.3))
+    future = [(round(turn * (t + 1) ** 2, 2), round(speed * 0.5 * (t + 1), 2)) for t in range(HORIZON[source])]
+    history = [(0.0, round(-speed * 0.5 * (HISTORY[source] - t), 2)) for t in range(HISTORY[source])]
+    x1, y1 = float(rng.uniform(0, w / 2)), float(rng.uniform(0, h / 2))
+    objs = [{"label": "car", "bbox_2d": (round(x1), round(y1), round(x1) + 40, round(y1) + 30), "action": "straight"}]
+    return Sample(
+        sample_id=f"{source}-{split}-{index}",
+        source=source,
+        split=split,
+        scene=f"scene-{index // 4:04d}",
+        frames=tuple(frames),
+        image_size=(w, h),
+        speed=speed,
+        history=history,
+        command="left" if turn < -0.1 else "right" if turn > 0.1 else "straight",
+        future=future,
+        key_objects=objs,
+        ego_status=(speed, 0.0, 0.1, 0.0) if source == "navsim" else (),
+        future_heading=tuple(0.0 for _ in range(HORIZON[source])) if source == "navsim" else (),
+        think_perception="I see one car ahead." if index % 2 == 0 else "",
+        think_prediction="The car keeps going." if index % 2 == 0 else "",
+        think_planning="Keep the lane." if index % 2 == 0 else "",
+        metric_ref=f"ref-{index}",
+    )
+
+
+def make_samples(root: Path, source: str = "nuscenes", n: int = 4, split: str = "train") -> list[Sample]:
+    return [make_sample(root, source, i, split) for i in range(n)]
