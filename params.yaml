@@ -29,3 +29,27 @@ model:
     vision_intermediate_size: 64  # vision MLP width
     vision_num_heads: 2   # vision attention heads
     frame_pixels: 112896  # processor min = max pixels: 448x252 and 672x168 frames are kept unresized
+
+sft:
+  sources: [nuscenes, navsim]  # train one model on both benchmarks' train splits (paper: one model per benchmark)
+  mode: fast              # fast: train on labels (samples.parquet); detailed: on the P3-CoT (cot.parquet)
+  max_train_samples: 0    # per source; 0 = the whole train split
+  register: true          # register the final folder as a version of tracking.registered_model
+  trainer:                # trl.SFTConfig verbatim (paper: AdamW, lr 2e-5, batch 8; 1 epoch nuScenes / 2 NAVSIM)
+    learning_rate: 2.0e-4 # tiny random model: 10x the paper's 2e-5 so the loss visibly falls in a few steps
+    lr_scheduler_type: cosine
+    warmup_steps: 2
+    num_train_epochs: 1
+    per_device_train_batch_size: 4
+    gradient_accumulation_steps: 1
+    optim: adamw_torch
+    weight_decay: 0.0
+    max_grad_norm: 1.0
+    max_length: null      # never truncate: visual tokens sit in the prompt
+    logging_steps: 1
+    save_strategy: steps
+    save_steps: 20
+    save_total_limit: 2
+    bf16: false           # paper scale: true
+    gradient_checkpointing: false  # paper scale: true
+    dataloader_num_workers: 0

@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
 from PIL import Image
 
+from autodrive_p3.config import Params, load_params
+from autodrive_p3.data.store import write_samples
 from autodrive_p3.types import HISTORY, HORIZON, Sample
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
 
 FRAME_SIZE = {"nuscenes": (448, 252), "navsim": (672, 168)}
 N_FRAMES = {"nuscenes": 6, "navsim": 4}
@@ -52,3 +57,19 @@ def make_sample(root: Path, source: str = "nuscenes", index: int = 0, split: str
 
 def make_samples(root: Path, source: str = "nuscenes", n: int = 4, split: str = "train") -> list[Sample]:
     return [make_sample(root, source, i, split) for i in range(n)]
+
+
+def tmp_params(tmp_path: Path, monkeypatch, **sections) -> Params:
+    """Repo params with relative paths, run from ``tmp_path`` (so frame paths resolve) and a tmp MLflow store."""
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path}/mlflow.db")
+    p = load_params(REPO_ROOT / "params.yaml")
+    common = dataclasses.replace(p.common, data_dir="data", models_dir="models", reports_dir="reports")
+    return dataclasses.replace(p, common=common, **sections)
+
+
+def write_fixture(root: Path, n_train: int = 4, n_test: int = 2) -> None:
+    """samples.parquet for both sources under ``root/data/p3``."""
+    for source in ("nuscenes", "navsim"):
+        samples = make_samples(root, source, n_train, "train") + make_samples(root, source, n_test, "test")
+        write_samples(samples, root / "data" / "p3" / source / "samples.parquet")

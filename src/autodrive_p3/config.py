@@ -111,12 +111,33 @@ class ModelConfig:
 
 
 @dataclass(frozen=True)
+class SFTConfig:
+    """Cold-start SFT. ``trainer`` is ``trl.SFTConfig`` verbatim (checked by TRL when the stage builds it)."""
+
+    sources: tuple[str, ...]  # benchmarks in the training set (one model over all of them)
+    mode: Literal["fast", "detailed"]  # fast: labels only (samples.parquet); detailed: with CoT (cot.parquet)
+    max_train_samples: int  # per source; 0 = the whole train split
+    register: bool  # register the final model folder as a version of tracking.registered_model
+    trainer: dict[str, Any]
+
+    def __post_init__(self) -> None:
+        if not self.sources or any(s not in ("nuscenes", "navsim") for s in self.sources):
+            raise ValueError(f"sources must be a non-empty subset of [nuscenes, navsim], got {list(self.sources)}")
+        if self.max_train_samples < 0:
+            raise ValueError("max_train_samples must be >= 0")
+        for key in ("output_dir", "dataset_kwargs", "remove_unused_columns", "report_to", "seed"):
+            if key in self.trainer:
+                raise ValueError(f"trainer.{key} is set by the stage; remove it from params")
+
+
+@dataclass(frozen=True)
 class Params:
     """The whole of params.yaml."""
 
     common: CommonConfig
     tracking: TrackingConfig
     model: ModelConfig
+    sft: SFTConfig
     # Stage sections are added here as stages land; params.yaml and this class must agree key for key.
 
 
@@ -253,6 +274,7 @@ __all__ = [
     "ConfigError",
     "ModelConfig",
     "Params",
+    "SFTConfig",
     "TinyModelConfig",
     "TrackingConfig",
     "flatten",

@@ -1,1 +1,1 @@
-"""The driving policy: the VLM folder (tiny or a local Qwen2.5-VL), generation backends, the answer parser."""
+"""The policy: the VLM, its generation backends and the one parser of its six-tag answers (``policy.parse``)."""

@@ -1,0 +1,225 @@
+"""Sample -> chat messages (the paper's training / inference prompt) and Sample -> target answer text.
+
+The prompt is the paper's (appendix "Prompts"), with the sample's command, ego state and history filled in, and
+the clip as one video part: 6 frames for nuScenes (448x252, 3 s), 4 stitched frames for NAVSIM (672x168, 2 s),
+both at 2 fps. Two variants (the paper's dual thinking): ``detailed`` asks for the chain of thought in the think
+tags, ``fast`` asks for the same six tags with the think sections left empty.
+
+Processor inputs (:func:`video_kwargs`) pin what transformers would otherwise guess:
+
+* ``video_metadata`` with ``fps=2``: without it the Qwen2.5-VL processor assumes 24 fps and M-RoPE's temporal
+  positions (``second_per_grid_ts``) come out 12x too small; with it ``second_per_grid_ts == 1.0``.
+* ``size`` with ``shortest_edge == longest_edge == W * H`` of the stored frame: the frames stay unresized (their
+  sides are multiples of 28), so box coordinates stay in the stored frame's pixel space. Both stored sizes are
+  112,896 px = 144 merged patches per 2-frame group: 432 visual tokens (nuScenes), 288 (NAVSIM).
+
+:func:`target_text` is THE one Sample -> answer renderer (SFT targets, CoT synthesis, the GT baseline).
+
+Example:
+    >>> from autodrive_p3.types import Sample
+    >>> s = Sample(sample_id="a", source="nuscenes", split="train", scene="s", frames=("f.jpg",) * 6,
+    ...            image_size=(448, 252), speed=3.0, history=[(0, -1.5)] * 6, command="straight",
+    ...            future=[(0, 1.5 * (t + 1)) for t in range(6)],
+    ...            key_objects=[{"label": "car", "bbox_2d": (10, 20, 50, 60), "action": "stop"}])
+    >>> print(target_text(s, "fast"))
+    <think_perception></think_perception>
+    <answer_perception>[{"bbox_2d": [10, 20, 50, 60], "label": "car"}]</answer_perception>
+    <think_prediction></think_prediction>
+    <answer_prediction>[{"bbox_2d": [10, 20, 50, 60], "action": "stop"}]</answer_prediction>
+    <think_planning></think_planning>
+    <answer_planning>[[0.0, 1.5], [0.0, 3.0], [0.0, 4.5], [0.0, 6.0], [0.0, 7.5], [0.0, 9.0]]</answer_planning>
+    >>> visual_tokens(s)
+    432
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, Literal
+
+from PIL import Image
+from transformers.video_utils import VideoMetadata
+
+from autodrive_p3.types import Sample
+
+Mode = Literal["detailed", "fast"]
+MODES = ("detailed", "fast")
+FPS = 2.0  # frames are 0.5 s apart in both benchmarks
+PATCH = 14
+MERGE = 2
+TEMPORAL_PATCH = 2
+
+TAGS = (
+    "think_perception",
+    "answer_perception",
+    "think_prediction",
+    "answer_prediction",
+    "think_planning",
+    "answer_planning",
+)
+
+# The paper's prompt, sentence by sentence (appendix "Prompts"); "You current" is the paper's wording.
+_INTRO = (
+    "You are an expert driving assistant. As an expert driving assistant, analyze the {seconds}-second driving "
+    "video context and answer the perception, prediction and planning question in the final frame."
+)
+_FORMAT = "Output format is '" + "\n".join(f"<{t}> </{t}>" for t in TAGS) + "'."
+_THINK = {
+    "detailed": "Output the step-by-step Chain-of-Thought (CoT) reasoning process in <think> </think> tags and "
+    "final answer in <answer> </answer> tags, respectively.",
+    # Fast mode (paper, "dual thinking"): same structure, answers only.
+    "fast": "Leave the <think> </think> tags empty and output only the final answer in <answer> </answer> tags.",
+}
+_STATE = {
+    "nuscenes": "Ego Future Action is {command}. You current vehicle speed is {speed} m/s, and the historical "
+    "trajectory of the ego vehicle is {history}.",
+    "navsim": "Ego Future Action is {command}. You current ego status (vx, vy, ax, ay) is {status}, and the "
+    "historical trajectory of the ego vehicle is {history}.",
+}
+COMMAND_TEXT = {"left": "turn left", "right": "turn right", "straight": "go straight", "stop": "stop"}
+
+
+class PromptError(ValueError):
+    """A sample cannot be turned into model input (missing frame, wrong size); the message names the file."""
+
+
+def _num(v: float, nd: int = 2) -> float:
+    r = round(float(v), nd)
+    return 0.0 if r == 0 else r  # no "-0.0" in prompts or targets
+
+
+def _points(points, nd: int = 2) -> str:
+    return json.dumps([[_num(c, nd) for c in p] for p in points])
+
+
+def clip_seconds(sample: Sample) -> int:
+    """The clip length the prompt names: 3 s for nuScenes (6 frames), 2 s for NAVSIM (4 frames), paper's wording."""
+    return round(len(sample.frames) / FPS)
+
+
+def prompt_text(sample: Sample, mode: Mode) -> str:
+    """The user text of the prompt for ``sample`` in ``mode``."""
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    state = _STATE[sample.source].format(
+        command=COMMAND_TEXT[sample.command],
+        speed=_num(sample.speed),
+        status=json.dumps([_num(v) for v in sample.ego_status]),
+        history=_points(sample.history),
+    )
+    return "\n".join([_INTRO.format(seconds=clip_seconds(sample)), _FORMAT, _THINK[mode], state])
+
+
+def messages(sample: Sample, mode: Mode, with_answer: bool = False) -> list[dict[str, Any]]:
+    """Chat messages: one user turn (a video part, then the prompt); optionally the assistant target turn."""
+    out: list[dict[str, Any]] = [
+        {"role": "user", "content": [{"type": "video"}, {"type": "text", "text": prompt_text(sample, mode)}]}
+    ]
+    if with_answer:
+        out.append({"role": "assistant", "content": [{"type": "text", "text": target_text(sample, mode)}]})
+    return out
+
+
+def target_text(sample: Sample, mode: Mode) -> str:
+    """The six-tag answer of ``sample``: key objects (boxes in integer pixels), future (metres, 2 decimals).
+
+    NAVSIM samples with ``future_heading`` answer ``[x, y, heading]`` (heading in rad, 3 decimals), nuScenes
+    ``[x, y]``. ``detailed`` fills the think sections from the sample's CoT fields; ``fast`` leaves them empty.
+    """
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    perception = [{"bbox_2d": [round(c) for c in o.bbox_2d], "label": o.label} for o in sample.key_objects]
+    prediction = [{"bbox_2d": [round(c) for c in o.bbox_2d], "action": o.action} for o in sample.key_objects]
+    if sample.future_heading:
+        planning = json.dumps(
+            [[_num(x), _num(y), _num(h, 3)] for (x, y), h in zip(sample.future, sample.future_heading, strict=True)]
+        )
+    else:
+        planning = _points(sample.future)
+    detailed = mode == "detailed"
+    body = {
+        "think_perception": sample.think_perception if detailed else "",
+        "answer_perception": json.dumps(perception),
+        "think_prediction": sample.think_prediction if detailed else "",
+        "answer_prediction": json.dumps(prediction),
+        "think_planning": sample.think_planning if detailed else "",
+        "answer_planning": planning,
+    }
+    return "\n".join(f"<{t}>{body[t]}</{t}>" for t in TAGS)
+
+
+def frame_pixels(sample: Sample) -> int:
+    """W x H of the stored frames; both sides must be multiples of 28 so the processor keeps them unresized."""
+    w, h = sample.image_size
+    if w % (PATCH * MERGE) or h % (PATCH * MERGE):
+        raise PromptError(f"{sample.sample_id}: image_size {w}x{h} is not a multiple of 28 px on both sides")
+    return w * h
+
+
+def visual_tokens(sample: Sample) -> int:
+    """Visual tokens of the clip: ceil(frames / 2) temporal groups x (W / 28) x (H / 28) merged patches."""
+    frame_pixels(sample)
+    w, h = sample.image_size
+    groups = -(-len(sample.frames) // TEMPORAL_PATCH)
+    return groups * (w // (PATCH * MERGE)) * (h // (PATCH * MERGE))
+
+
+def load_frames(sample: Sample, root: str | Path = ".") -> list[Image.Image]:
+    """The clip's frames (oldest first) as RGB images; each must be ``image_size``."""
+    out = []
+    for rel in sample.frames:
+        path = Path(root) / rel
+        try:
+            with Image.open(path) as im:
+                frame = im.convert("RGB")
+        except FileNotFoundError:
+            raise PromptError(f"{path}: frame of sample {sample.sample_id} not found") from None
+        except OSError as e:
+            raise PromptError(f"{path}: frame of sample {sample.sample_id} unreadable ({e})") from e
+        if frame.size != tuple(sample.image_size):
+            raise PromptError(f"{path}: frame is {frame.size}, sample {sample.sample_id} says {sample.image_size}")
+        out.append(frame)
+    return out
+
+
+def video_metadata(sample: Sample) -> VideoMetadata:
+    """2 fps metadata for the clip, every frame sampled (``second_per_grid_ts`` = 2 frames / 2 fps = 1 s)."""
+    n = len(sample.frames)
+    w, h = sample.image_size
+    return VideoMetadata(total_num_frames=n, fps=FPS, width=w, height=h, duration=n / FPS, frames_indices=list(range(n)))
+
+
+def video_kwargs(samples: list[Sample]) -> dict[str, Any]:
+    """``videos_kwargs`` for a processor call on a batch: fps metadata and min = max pixels of the stored frames."""
+    pixels = {frame_pixels(s) for s in samples}
+    if len(pixels) != 1:
+        raise PromptError(f"a batch mixes frame sizes {sorted(pixels)}; batch one benchmark at a time")
+    px = pixels.pop()
+    return {
+        "video_metadata": [video_metadata(s) for s in samples],
+        "size": {"shortest_edge": px, "longest_edge": px},
+        "do_sample_frames": False,
+    }
+
+
+def encode(processor, samples: list[Sample], mode: Mode, root: str | Path = ".", with_answer: bool = False):
+    """Processor outputs (``return_tensors="pt"``) for a batch: text from the chat template, the clips as videos.
+
+    Without answers the text ends with the generation prompt (left padding, for ``generate``); with answers it
+    holds the full conversation (right padding, for training).
+    """
+    texts = [
+        processor.apply_chat_template(
+            messages(s, mode, with_answer), tokenize=False, add_generation_prompt=not with_answer
+        )
+        for s in samples
+    ]
+    processor.tokenizer.padding_side = "right" if with_answer else "left"
+    return processor(
+        text=texts,
+        videos=[load_frames(s, root) for s in samples],
+        videos_kwargs=video_kwargs(samples),
+        padding=True,
+        return_tensors="pt",
+    )
