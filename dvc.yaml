@@ -17,3 +17,30 @@ stages:
     metrics:
       - ${common.reports_dir}/base_model/metrics.json:
           cache: false
+  sft:
+    cmd: python -m stages.sft
+    deps:
+      - stages/sft.py
+      - src/autodrive_p3/training/sft.py
+      - src/autodrive_p3/data/prompts.py
+      - src/autodrive_p3/data/sources.py
+      - src/autodrive_p3/policy/model.py
+      - ${common.models_dir}/base
+      - ${common.data_dir}/p3/nuscenes/samples.parquet
+      - ${common.data_dir}/p3/navsim/samples.parquet
+    params:
+      - common.seed
+      - sft
+    outs:
+      - ${common.models_dir}/sft
+      - ${common.models_dir}/sft-checkpoints:
+          persist: true
+          cache: false
+    metrics:
+      - ${common.reports_dir}/sft/metrics.json:
+          cache: false
+    plots:
+      - ${common.reports_dir}/sft/curve.csv:
+          x: step
+          y: loss
+          cache: false

@@ -51,5 +51,6 @@ sft:
     save_steps: 20
     save_total_limit: 2
     bf16: false           # paper scale: true
-    gradient_checkpointing: false  # paper scale: true
+    activation_checkpointing: false  # TRL defaults to true; off for the tiny model (paper scale: true)
+    dataloader_pin_memory: false  # CPU default (paper scale: true)
     dataloader_num_workers: 0

@@ -1,0 +1,1 @@
+"""Training: build TRL trainers (SFT, GRPO, distillation) from typed configs."""

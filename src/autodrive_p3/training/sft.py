@@ -1,0 +1,164 @@
+"""Cold-start SFT on P3 samples with TRL's ``SFTTrainer``: the loss on the assistant answer only.
+
+Batches are built by :class:`P3Collator` rather than TRL's vision collator, which handles images but not video
+clips: each sample is encoded on its own (its own frame size and 2-fps metadata, :func:`prompts.encode`), then the
+batch is right-padded. Labels are -100 everywhere except the assistant answer and its closing ``<|im_end|>``
+(the end-of-turn token the model must learn to emit), so the prompt and the 432 / 288 visual tokens never enter the
+loss. TRL still owns the optimiser, schedule, logging and checkpoints (``params.yaml: sft.trainer`` is
+``trl.SFTConfig`` verbatim), and ``accelerate launch`` + a DeepSpeed config scale the same code to 8 GPUs.
+
+Resuming: checkpoints go to ``<models_dir>/sft-checkpoints`` with a fingerprint of what was trained (the params,
+the training sample ids, the base model's config); a rerun with the same fingerprint continues from the last
+checkpoint, a changed one starts afresh.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+from pathlib import Path
+from typing import Any
+
+import torch
+from transformers import TrainerCallback
+from transformers.trainer_utils import get_last_checkpoint
+
+from autodrive_p3.data.prompts import Mode, encode, target_text
+from autodrive_p3.types import Sample
+
+IGNORE = -100
+
+
+class P3Collator:
+    """Sample rows -> model inputs with answer-only labels. ``root``: where the frame paths are relative to."""
+
+    def __init__(self, processor, mode: Mode, root: str | Path = ".") -> None:
+        self.processor = processor
+        self.mode = mode
+        self.root = root
+        tok = processor.tokenizer
+        self.pad_id = tok.pad_token_id
+        self.tail = tok("\n", add_special_tokens=False).input_ids  # after the final <|im_end|>, not trained
+
+    def answer_ids(self, sample: Sample) -> list[int]:
+        text = target_text(sample, self.mode) + self.processor.tokenizer.eos_token
+        return self.processor.tokenizer(text, add_special_tokens=False).input_ids
+
+    def encode_one(self, sample: Sample) -> dict[str, torch.Tensor]:
+        batch = encode(self.processor, [sample], self.mode, self.root, with_answer=True)
+        ids = batch["input_ids"][0]
+        answer = self.answer_ids(sample)
+        start = len(ids) - len(answer) - len(self.tail)
+        if (
+            ids[start : start + len(answer)].tolist() != answer
+            or ids[len(ids) - len(self.tail) :].tolist() != self.tail
+        ):
+            raise ValueError(f"{sample.sample_id}: the answer does not tokenize the same inside the conversation")
+        labels = torch.full_like(ids, IGNORE)
+        labels[start : start + len(answer)] = ids[start : start + len(answer)]
+        return {**{k: v for k, v in batch.items()}, "labels": labels[None]}
+
+    def __call__(self, rows: list[dict[str, Any]]) -> dict[str, torch.Tensor]:
+        parts = [self.encode_one(r if isinstance(r, Sample) else Sample.from_row(r)) for r in rows]
+        width = max(p["input_ids"].shape[1] for p in parts)
+
+        def pad(key: str, value: int) -> torch.Tensor:
+            return torch.cat(
+                [torch.nn.functional.pad(p[key], (0, width - p[key].shape[1]), value=value) for p in parts]
+            )
+
+        out = {
+            "input_ids": pad("input_ids", self.pad_id),
+            "attention_mask": pad("attention_mask", 0),
+            "labels": pad("labels", IGNORE),
+            "pixel_values_videos": torch.cat([p["pixel_values_videos"] for p in parts]),
+            "video_grid_thw": torch.cat([p["video_grid_thw"] for p in parts]),
+            "second_per_grid_ts": torch.cat([torch.as_tensor(p["second_per_grid_ts"]) for p in parts]),
+        }
+        if "mm_token_type_ids" in parts[0]:
+            out["mm_token_type_ids"] = pad("mm_token_type_ids", 0)
+        return out
+
+
+class TrackerCallback(TrainerCallback):
+    """Forward the trainer's logs (loss, learning_rate, grad_norm, ...) to a Tracker as per-step curves."""
+
+    def __init__(self, tracker) -> None:
+        self.tracker = tracker
+        self.history: list[dict[str, float]] = []
+
+    def on_log(self, args, state, control, logs=None, **kwargs):
+        scalars = {k: float(v) for k, v in (logs or {}).items() if isinstance(v, int | float)}
+        if scalars and state.is_world_process_zero:
+            self.history.append({"step": state.global_step, **scalars})
+            self.tracker.log_metrics(scalars, step=state.global_step)
+
+
+def fingerprint(trainer_cfg: dict[str, Any], samples: list[Sample], model_dir: str | Path, extra: dict) -> str:
+    """What a checkpoint was trained from; a checkpoint is only resumed under the same fingerprint."""
+    config = json.loads((Path(model_dir) / "config.json").read_text())
+    blob = json.dumps(
+        {"trainer": trainer_cfg, "samples": [s.sample_id for s in samples], "model": config, **extra},
+        sort_keys=True,
+        default=str,
+    )
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
+def resume_point(ckpt_dir: Path, print_: str) -> str | None:
+    """The last checkpoint in ``ckpt_dir`` if its fingerprint file matches ``print_``, else None (dir reset)."""
+    stamp = ckpt_dir / "fingerprint.txt"
+    if ckpt_dir.is_dir() and stamp.is_file() and stamp.read_text().strip() == print_:
+        return get_last_checkpoint(str(ckpt_dir))
+    shutil.rmtree(ckpt_dir, ignore_errors=True)
+    ckpt_dir.mkdir(parents=True)
+    stamp.write_text(print_ + "\n")
+    return None
+
+
+def build_trainer(
+    model,
+    processor,
+    samples: list[Sample],
+    trainer_cfg: dict[str, Any],
+    output_dir: str | Path,
+    mode: Mode,
+    seed: int,
+    root: str | Path = ".",
+    callbacks: list | None = None,
+):
+    """An ``SFTTrainer`` over ``samples`` with :class:`P3Collator`; ``trainer_cfg`` fills ``trl.SFTConfig``."""
+    from datasets import Dataset
+    from trl import SFTConfig, SFTTrainer
+
+    args = SFTConfig(
+        output_dir=str(output_dir),
+        seed=seed,
+        remove_unused_columns=False,  # the collator needs the raw sample columns
+        dataset_kwargs={"skip_prepare_dataset": True},  # batches are built on the fly from frames
+        report_to=[],  # curves go to our tracker (TrackerCallback), one MLflow run per stage
+        **trainer_cfg,
+    )
+    dataset = Dataset.from_list([s.to_row() for s in samples])
+    return SFTTrainer(
+        model=model,
+        args=args,
+        train_dataset=dataset,
+        processing_class=processor,
+        data_collator=P3Collator(processor, mode, root),
+        callbacks=callbacks or [],
+    )
+
+
+def save_final(trainer, processor, out_dir: str | Path) -> Path:
+    """The trained model as an ordinary policy folder (safetensors + processor), written then swapped in."""
+    out = Path(out_dir)
+    tmp = out.with_name(f".{out.name}.tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    trainer.save_model(str(tmp))
+    processor.save_pretrained(str(tmp))
+    trainer.model.generation_config.save_pretrained(str(tmp))
+    shutil.rmtree(out, ignore_errors=True)
+    tmp.rename(out)
+    return out

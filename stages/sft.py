@@ -1,0 +1,91 @@
+"""sft: cold-start supervised fine-tuning of the base VLM on the P3 samples (TRL SFTTrainer, answer-only loss).
+
+Trains one model on the train splits of ``sft.sources`` in ``sft.mode`` (fast: labels only; detailed: the P3-CoT)
+with ``sft.trainer`` as ``trl.SFTConfig``. Checkpoints in ``models/sft-checkpoints`` (persisted by DVC) make a
+rerun with the same inputs resume from the last one. MLflow: the resolved config, per-step loss / learning-rate
+curves, the final folder as the run's ``model`` artifact and (``sft.register``) a registered model version.
+
+Reads:  ${common.models_dir}/base, ${common.data_dir}/p3/<source>/samples.parquet (cot.parquet in detailed mode)
+Writes: ${common.models_dir}/sft/, ${common.models_dir}/sft-checkpoints/, reports/sft/{metrics.json,curve.csv}
+Run:    python -m stages.sft                     (CPU, one process)
+        accelerate launch --config_file infra/accelerate/zero2.yaml -m stages.sft   (paper scale, 8 GPUs)
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import json
+import os
+import time
+from pathlib import Path
+
+from autodrive_p3.config import Params, load_params, to_dict
+from autodrive_p3.data.sources import read_split
+from autodrive_p3.policy.model import load_policy
+from autodrive_p3.tracking import NullTracker, start_run
+from autodrive_p3.training.sft import TrackerCallback, build_trainer, fingerprint, resume_point, save_final
+
+
+def _mean(xs: list[float]) -> float:
+    return sum(xs) / len(xs) if xs else float("nan")
+
+
+def main(params: Params) -> dict[str, float]:
+    cfg, common = params.sft, params.common
+    t0 = time.perf_counter()
+    models = Path(common.models_dir)
+    base, out, ckpt = models / "base", models / "sft", models / "sft-checkpoints"
+    samples = [
+        s
+        for source in cfg.sources
+        for s in read_split(common.data_dir, source, "train", cfg.mode, cfg.max_train_samples)
+    ]
+    if not samples:
+        raise ValueError(f"no train samples for {list(cfg.sources)} in {common.data_dir}/p3 ({cfg.mode} mode)")
+    model, processor = load_policy(base)
+    model.train()
+    main_process = int(os.environ.get("RANK", "0")) == 0
+    resume = resume_point(ckpt, fingerprint(cfg.trainer, samples, base, {"mode": cfg.mode, "seed": common.seed}))
+
+    logged = {"sft": to_dict(cfg), "model": to_dict(params.model), "common": to_dict(common)}
+    run = start_run(params.tracking, "sft", logged) if main_process else contextlib.nullcontext(NullTracker())
+    with run as tracker:
+        callback = TrackerCallback(tracker)
+        trainer = build_trainer(
+            model, processor, samples, cfg.trainer, ckpt, cfg.mode, common.seed, callbacks=[callback]
+        )
+        result = trainer.train(resume_from_checkpoint=resume)
+        save_final(trainer, processor, out)
+        losses = [h["loss"] for h in callback.history if "loss" in h]
+        k = max(1, len(losses) // 5)  # first / last fifth of the logged steps
+        metrics = {
+            "train_loss": float(result.training_loss),
+            "loss_first": _mean(losses[:k]),
+            "loss_last": _mean(losses[-k:]),
+            "steps": float(trainer.state.global_step),
+            "resumed_from_step": float(resume.rsplit("-", 1)[1]) if resume else 0.0,
+            "samples": float(len(samples)),
+            "seconds": time.perf_counter() - t0,
+        }
+        if main_process:
+            report = Path(common.reports_dir) / "sft"
+            report.mkdir(parents=True, exist_ok=True)
+            with (report / "curve.csv").open("w", newline="") as f:
+                w = csv.writer(f)
+                w.writerow(["step", "loss", "learning_rate"])
+                for h in callback.history:
+                    if "loss" in h:
+                        w.writerow([h["step"], h["loss"], h.get("learning_rate", "")])
+            tracker.log_metrics({f"final/{k}": v for k, v in metrics.items()})
+            tracker.log_artifact(out, "model")
+            if cfg.register:
+                metrics["registered_version"] = float(
+                    tracker.register_model(params.tracking.registered_model, "model")
+                )
+            (report / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
+    return metrics
+
+
+if __name__ == "__main__":
+    main(load_params())

@@ -1,0 +1,35 @@
+"""sft stage on fixture data: trains, saves a loadable folder, logs curves and registers a model version."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import mlflow
+
+from autodrive_p3.policy.model import load_policy
+from stages import base_model, sft
+from tests.factories import tmp_params, write_fixture
+
+
+def test_sft_stage(tmp_path, monkeypatch):
+    params = tmp_params(tmp_path, monkeypatch)
+    trainer = {**params.sft.trainer, "max_steps": 3, "per_device_train_batch_size": 2}
+    params = dataclasses.replace(params, sft=dataclasses.replace(params.sft, trainer=trainer))
+    write_fixture(tmp_path, n_train=3, n_test=1)
+    base_model.main(params)
+    metrics = sft.main(params)
+    assert metrics["steps"] == 3 and metrics["samples"] == 6 and metrics["resumed_from_step"] == 0
+    assert json.loads((tmp_path / "reports" / "sft" / "metrics.json").read_text()) == metrics
+    assert (tmp_path / "reports" / "sft" / "curve.csv").read_text().count("\n") == 1 + 3
+    load_policy(tmp_path / "models" / "sft")
+
+    client = mlflow.MlflowClient(f"sqlite:///{tmp_path}/mlflow.db")
+    run = client.search_runs(
+        [client.get_experiment_by_name(params.tracking.experiment).experiment_id], "attributes.run_name = 'sft'"
+    )[0]
+    assert [m.step for m in client.get_metric_history(run.info.run_id, "loss")] == [1, 2, 3]
+    assert len(client.get_metric_history(run.info.run_id, "learning_rate")) == 3
+    assert run.data.params["sft.mode"] == "fast"
+    version = client.get_model_version(params.tracking.registered_model, str(int(metrics["registered_version"])))
+    assert version.run_id == run.info.run_id
