@@ -131,6 +131,29 @@ class SFTConfig:
 
 
 @dataclass(frozen=True)
+class GenerationConfig:
+    """How a policy answers: backend, sampling (greedy when temperature is 0), batching / concurrency."""
+
+    backend: Literal["hf", "openai"]  # hf: transformers generate in process; openai: a vLLM server over HTTP
+    max_new_tokens: int
+    temperature: float  # 0 = greedy
+    top_p: float
+    batch_size: int  # hf: prompts per generate call
+    concurrency: int  # openai: requests in flight at once
+    base_url: str  # openai: e.g. http://127.0.0.1:8000/v1 (infra/vllm/serve.sh infer)
+    served_model: str  # openai: the server's --served-model-name
+    timeout_s: float  # openai: per request
+
+    def __post_init__(self) -> None:
+        if self.max_new_tokens < 1 or self.batch_size < 1 or self.concurrency < 1:
+            raise ValueError("max_new_tokens, batch_size and concurrency must be >= 1")
+        if self.temperature < 0 or not 0 < self.top_p <= 1:
+            raise ValueError("temperature must be >= 0 and top_p in (0, 1]")
+        if self.timeout_s <= 0:
+            raise ValueError("timeout_s must be > 0")
+
+
+@dataclass(frozen=True)
 class Params:
     """The whole of params.yaml."""
 
@@ -272,6 +295,7 @@ def flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 __all__ = [
     "CommonConfig",
     "ConfigError",
+    "GenerationConfig",
     "ModelConfig",
     "Params",
     "SFTConfig",

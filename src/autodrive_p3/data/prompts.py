@@ -183,43 +183,46 @@ def load_frames(sample: Sample, root: str | Path = ".") -> list[Image.Image]:
     return out
 
 
-def video_metadata(sample: Sample) -> VideoMetadata:
-    """2 fps metadata for the clip, every frame sampled (``second_per_grid_ts`` = 2 frames / 2 fps = 1 s)."""
-    n = len(sample.frames)
-    w, h = sample.image_size
+def clip_metadata(frames: list[Image.Image]) -> VideoMetadata:
+    """2 fps metadata for a clip, every frame sampled (``second_per_grid_ts`` = 2 frames / 2 fps = 1 s)."""
+    n = len(frames)
+    w, h = frames[0].size
     return VideoMetadata(total_num_frames=n, fps=FPS, width=w, height=h, duration=n / FPS, frames_indices=list(range(n)))
 
 
-def video_kwargs(samples: list[Sample]) -> dict[str, Any]:
-    """``videos_kwargs`` for a processor call on a batch: fps metadata and min = max pixels of the stored frames."""
-    pixels = {frame_pixels(s) for s in samples}
-    if len(pixels) != 1:
-        raise PromptError(f"a batch mixes frame sizes {sorted(pixels)}; batch one benchmark at a time")
-    px = pixels.pop()
+def video_kwargs(clips: list[list[Image.Image]]) -> dict[str, Any]:
+    """``videos_kwargs`` for a processor call on a batch: fps metadata and min = max pixels of the frames."""
+    sizes = {f.size for clip in clips for f in clip}
+    if len(sizes) != 1:
+        raise PromptError(f"a batch mixes frame sizes {sorted(sizes)}; batch one benchmark at a time")
+    w, h = sizes.pop()
+    if w % (PATCH * MERGE) or h % (PATCH * MERGE):
+        raise PromptError(f"frames of {w}x{h} px: both sides must be multiples of 28 to stay unresized")
     return {
-        "video_metadata": [video_metadata(s) for s in samples],
-        "size": {"shortest_edge": px, "longest_edge": px},
+        "video_metadata": [clip_metadata(c) for c in clips],
+        "size": {"shortest_edge": w * h, "longest_edge": w * h},
         "do_sample_frames": False,
     }
 
 
-def encode(processor, samples: list[Sample], mode: Mode, root: str | Path = ".", with_answer: bool = False):
-    """Processor outputs (``return_tensors="pt"``) for a batch: text from the chat template, the clips as videos.
+def encode_clips(processor, conversations: list[list[dict]], clips: list[list[Image.Image]], generation: bool):
+    """Processor outputs (``return_tensors="pt"``) for chat ``conversations``, each with one video ``clips[i]``.
 
-    Without answers the text ends with the generation prompt (left padding, for ``generate``); with answers it
-    holds the full conversation (right padding, for training).
+    ``generation``: end with the assistant prompt and pad on the left (for ``generate``); else the conversations
+    are complete and padded on the right (for training).
     """
     texts = [
-        processor.apply_chat_template(
-            messages(s, mode, with_answer), tokenize=False, add_generation_prompt=not with_answer
-        )
-        for s in samples
+        processor.apply_chat_template(c, tokenize=False, add_generation_prompt=generation) for c in conversations
     ]
-    processor.tokenizer.padding_side = "right" if with_answer else "left"
-    return processor(
-        text=texts,
-        videos=[load_frames(s, root) for s in samples],
-        videos_kwargs=video_kwargs(samples),
-        padding=True,
-        return_tensors="pt",
+    processor.tokenizer.padding_side = "left" if generation else "right"
+    return processor(text=texts, videos=clips, videos_kwargs=video_kwargs(clips), padding=True, return_tensors="pt")
+
+
+def encode(processor, samples: list[Sample], mode: Mode, root: str | Path = ".", with_answer: bool = False):
+    """:func:`encode_clips` for samples: their prompts (and answers, ``with_answer``) and their frames."""
+    return encode_clips(
+        processor,
+        [messages(s, mode, with_answer) for s in samples],
+        [load_frames(s, root) for s in samples],
+        generation=not with_answer,
     )
