@@ -44,3 +44,24 @@ stages:
           x: step
           y: loss
           cache: false
+  evaluate:
+    cmd: python -m stages.evaluate
+    deps:
+      - stages/evaluate.py
+      - src/autodrive_p3/evaluation
+      - src/autodrive_p3/policy
+      - src/autodrive_p3/data/prompts.py
+      - src/autodrive_p3/metrics
+      - src/autodrive_p3/rewards
+      - ${common.models_dir}/base
+      - ${common.models_dir}/sft
+      - ${common.data_dir}/p3/nuscenes/samples.parquet
+      - ${common.data_dir}/p3/nuscenes/occupancy.parquet
+      - ${common.data_dir}/p3/navsim/samples.parquet
+      - ${common.data_dir}/${evaluate.navsim_cases}
+    params:
+      - common.seed
+      - evaluate
+    metrics:  # per-model folders reports/evaluate/<model>/<benchmark>/ are rewritten on every run
+      - ${common.reports_dir}/evaluate/metrics.json:
+          cache: false

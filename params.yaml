@@ -54,3 +54,24 @@ sft:
     activation_checkpointing: false  # TRL defaults to true; off for the tiny model (paper scale: true)
     dataloader_pin_memory: false  # CPU default (paper scale: true)
     dataloader_num_workers: 0
+
+evaluate:
+  models: [base, sft, constant_velocity, ego_mlp, gt]  # folders under models_dir, or the baselines
+  benchmarks: [nuscenes, navsim]
+  mode: fast              # prompt variant given to the models (the SFT mode)
+  max_samples: 0          # per benchmark; 0 = the whole test split
+  navsim_cases: world/navsim/metric_cases  # p3-metric-case/1 JSONL folder, relative to common.data_dir (or absolute)
+  generation:
+    backend: hf           # hf: in-process generate; openai: a vLLM server (infra/vllm/serve.sh infer MODEL)
+    max_new_tokens: 256   # a fast-mode answer is ~150-250 tokens with the tiny tokenizer
+    temperature: 0.0      # greedy
+    top_p: 1.0
+    batch_size: 8         # hf: prompts per generate call
+    concurrency: 8        # openai: requests in flight
+    base_url: http://127.0.0.1:8000/v1  # openai only
+    served_model: p3-policy  # openai only: the server's --served-model-name
+    timeout_s: 300        # openai only: per request
+  ego_mlp:
+    hidden: 64            # hidden units of the 2-layer MLP
+    epochs: 300           # full-batch Adam steps on the train split
+    lr: 0.01

@@ -73,3 +73,64 @@ def write_fixture(root: Path, n_train: int = 4, n_test: int = 2) -> None:
     for source in ("nuscenes", "navsim"):
         samples = make_samples(root, source, n_train, "train") + make_samples(root, source, n_test, "test")
         write_samples(samples, root / "data" / "p3" / source / "samples.parquet")
+
+
+def straight_case(token: str, speed: float) -> dict:
+    """A p3-metric-case/1 dict: straight 8 m-wide road, no objects, ego at ``speed`` m/s; reference = keep speed."""
+    dt = 0.5
+    ref = [[speed * dt * k, 0.0, 0.0] for k in range(1, 9)]
+    lane = [[-50, -4], [200, -4], [200, 4], [-50, 4]]
+    return {
+        "schema": "p3-metric-case/1",
+        "token": token,
+        "ego": {"x": 0.0, "y": 0.0, "heading": 0.0, "vx": speed, "vy": 0.0, "ax": 0.0, "ay": 0.0, "tire_angle": 0.0},
+        "map": [{"id": "RB", "layer": "ROADBLOCK", "polygon": lane}, {"id": "L", "layer": "LANE", "polygon": lane}],
+        "route_lane_ids": ["L"],
+        "centerline": [[-50, 0, 0], [200, 0, 0]],
+        "objects": [],
+        "red_lights": [],
+        "pdm_reference": ref,
+        "human_trajectory": ref,
+        "past_human": [[t, speed * t, 0, 0, speed, 0, 0, 0] for t in (-1.5, -1.0, -0.5, 0.0)],
+    }
+
+
+def write_occupancy(path: Path, records: list[dict]) -> None:
+    """occupancy.parquet rows ``{metric_ref, valid, boxes}`` (the P3-03 -> P3-05 contract)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    box = pa.struct(
+        [
+            ("step", pa.int32()),
+            ("x", pa.float64()),
+            ("y", pa.float64()),
+            ("yaw", pa.float64()),
+            ("length", pa.float64()),
+            ("width", pa.float64()),
+            ("category", pa.string()),
+            ("seen", pa.bool_()),
+        ]
+    )
+    schema = pa.schema([("metric_ref", pa.string()), ("valid", pa.list_(pa.bool_())), ("boxes", pa.list_(box))])
+    path.parent.mkdir(parents=True, exist_ok=True)
+    pq.write_table(pa.Table.from_pylist(records, schema=schema), path)
+
+
+def write_eval_fixture(root: Path) -> None:
+    """Test-split side data for the fixture of :func:`write_fixture`: empty occupancy, straight-road cases."""
+    from autodrive_p3.data.store import read_samples
+
+    nus = [s for s in read_samples(root / "data/p3/nuscenes/samples.parquet") if s.split == "test"]
+    write_occupancy(
+        root / "data/p3/nuscenes/occupancy.parquet",
+        [{"metric_ref": s.metric_ref, "valid": [True] * 6, "boxes": []} for s in nus],
+    )
+    nav = read_samples(root / "data/p3/navsim/samples.parquet")
+    folder = root / "data/world/navsim/metric_cases"
+    folder.mkdir(parents=True, exist_ok=True)
+    import json
+
+    (folder / "test.jsonl").write_text(
+        "".join(json.dumps(straight_case(s.metric_ref, s.ego_status[0])) + "\n" for s in nav if s.split == "test")
+    )

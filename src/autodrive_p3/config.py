@@ -154,6 +154,40 @@ class GenerationConfig:
 
 
 @dataclass(frozen=True)
+class EgoMLPConfig:
+    """The ego-status MLP baseline (trained on the train split of each benchmark)."""
+
+    hidden: int
+    epochs: int
+    lr: float
+
+    def __post_init__(self) -> None:
+        if self.hidden < 1 or self.epochs < 1 or self.lr <= 0:
+            raise ValueError("hidden and epochs must be >= 1 and lr > 0")
+
+
+@dataclass(frozen=True)
+class EvaluateConfig:
+    """Which policies answer which benchmarks' test splits, and how."""
+
+    models: tuple[str, ...]  # model folders under models_dir, or baselines: constant_velocity, ego_mlp, gt
+    benchmarks: tuple[str, ...]
+    mode: Literal["fast", "detailed"]  # which prompt variant the models get
+    max_samples: int  # per benchmark; 0 = the whole test split
+    navsim_cases: str  # p3-metric-case/1 JSONL folder under common.data_dir (or absolute); token = metric_ref
+    generation: GenerationConfig
+    ego_mlp: EgoMLPConfig
+
+    def __post_init__(self) -> None:
+        if not self.models or len(set(self.models)) != len(self.models):
+            raise ValueError(f"models must be a non-empty list without repeats, got {list(self.models)}")
+        if not self.benchmarks or any(b not in ("nuscenes", "navsim") for b in self.benchmarks):
+            raise ValueError(f"benchmarks must be a subset of [nuscenes, navsim], got {list(self.benchmarks)}")
+        if self.max_samples < 0:
+            raise ValueError("max_samples must be >= 0")
+
+
+@dataclass(frozen=True)
 class Params:
     """The whole of params.yaml."""
 
@@ -161,6 +195,7 @@ class Params:
     tracking: TrackingConfig
     model: ModelConfig
     sft: SFTConfig
+    evaluate: EvaluateConfig
     # Stage sections are added here as stages land; params.yaml and this class must agree key for key.
 
 
@@ -295,6 +330,8 @@ def flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 __all__ = [
     "CommonConfig",
     "ConfigError",
+    "EgoMLPConfig",
+    "EvaluateConfig",
     "GenerationConfig",
     "ModelConfig",
     "Params",

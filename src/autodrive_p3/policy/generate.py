@@ -52,6 +52,7 @@ class GenerationError(RuntimeError):
 
 class Backend(Protocol):
     name: str
+    perceives: bool  # answers perception / prediction (models do; trajectory-only baselines do not)
 
     def generate(self, samples: list[Sample], mode: Mode) -> list[Generation]: ...
 
@@ -84,6 +85,7 @@ class HFBackend:
     """transformers ``generate`` on a loaded policy; ``root``: where sample frame paths are relative to."""
 
     name = "hf"
+    perceives = True
 
     def __init__(self, model, processor, cfg: GenerationConfig, root: str | Path = ".") -> None:
         self.model, self.processor, self.cfg, self.root = model.eval(), processor, cfg, root
@@ -121,6 +123,7 @@ class OpenAIBackend:
     """Chat-completions client for an OpenAI-compatible server (``vllm serve``). API key: ``OPENAI_API_KEY``."""
 
     name = "openai"
+    perceives = True
 
     def __init__(self, cfg: GenerationConfig, root: str | Path = ".", retries: int = 2) -> None:
         self.cfg, self.root, self.retries = cfg, Path(root), retries

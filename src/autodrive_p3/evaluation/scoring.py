@@ -1,0 +1,146 @@
+"""Score a policy's answers on a benchmark's test split: parse, fall back, and compute the published metrics.
+
+Per sample (one row of ``predictions.parquet``): the raw answer, whether it parsed (``policy.parse`` with the
+benchmark's waypoint count) and why not, the trajectory scored, whether it is the fallback, the perception and
+prediction scores (the rewards' detection terms, ``rewards.scores``), latency and generated tokens.
+
+Unparsable answers (documented fallback): they count in ``unparsable_rate``, score 0 for perception and
+prediction, and are planned by the constant-velocity baseline (:func:`baselines.constant_velocity`) for L2,
+collision and PDMS, so every sample is scored and numbers stay comparable across models; a model that never
+parses scores exactly like the constant-velocity baseline on planning.
+
+Benchmark metrics:
+
+* nuScenes: L2 (m) and collision rate (%) at 1 / 2 / 3 s and their average, in both the ST-P3 and the UniAD
+  conventions (``metrics.open_loop`` on ``occupancy.parquet`` rasterised per convention).
+* NAVSIM: PDMS (v1) with NC, DAC, DDC, EP, TTC, C, and EPDMS (v2) with every sub-metric and EC, with the human
+  penalty filter off and on (``metrics.pdms``), one trajectory per metric case.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from autodrive_p3.evaluation.baselines import constant_velocity
+from autodrive_p3.policy.generate import Generation
+from autodrive_p3.types import HORIZON, Sample
+
+
+def score_answers(samples: list[Sample], generations: list[Generation], perceives: bool) -> list[dict[str, Any]]:
+    """One row per sample (input order); ``perceives=False`` leaves perception / prediction as NaN."""
+    from autodrive_p3.policy.parse import parse
+    from autodrive_p3.rewards.scores import perception_score, prediction_score
+
+    if [g.sample_id for g in generations] != [s.sample_id for s in samples]:
+        raise ValueError("generations do not answer the samples in order")
+    rows = []
+    for s, g in zip(samples, generations, strict=True):
+        a = parse(g.text, n_waypoints=HORIZON[s.source])
+        gt_boxes = [o.bbox_2d for o in s.key_objects]
+        if a.ok:
+            plan = [list(p) for p in a.planning]
+            perc = perception_score([o.bbox_2d for o in a.perception], gt_boxes)
+            pred = prediction_score(
+                [o.bbox_2d for o in a.prediction],
+                [o.action for o in a.prediction],
+                gt_boxes,
+                [o.action for o in s.key_objects],
+            )
+        else:
+            plan, perc, pred = constant_velocity(s), 0.0, 0.0
+        rows.append(
+            {
+                "sample_id": s.sample_id,
+                "source": s.source,
+                "text": g.text,
+                "parsed": bool(a.ok),
+                "failure": "" if a.ok else a.reason,
+                "fallback": not a.ok,
+                "planning": plan,
+                "perception": perc if perceives else math.nan,
+                "prediction": pred if perceives else math.nan,
+                "l2_mean": float(np.linalg.norm(np.asarray(plan)[:, :2] - np.asarray(s.future), axis=-1).mean()),
+                "latency_s": g.latency_s,
+                "new_tokens": g.new_tokens,
+            }
+        )
+    return rows
+
+
+def summary(rows: list[dict[str, Any]]) -> dict[str, float]:
+    """Benchmark-independent figures: parse rate, perception / prediction means, latency and throughput."""
+    n = len(rows)
+    lat = np.array([r["latency_s"] for r in rows])
+    out = {
+        "n": float(n),
+        "unparsable_rate": sum(not r["parsed"] for r in rows) / n,
+        "latency_mean_s": float(lat.mean()),
+        "latency_p90_s": float(np.quantile(lat, 0.9)),
+        "hz": float(1.0 / lat.mean()) if lat.mean() > 0 else math.inf,
+        "new_tokens_mean": float(np.mean([r["new_tokens"] for r in rows])),
+    }
+    for key in ("perception", "prediction"):
+        vals = [r[key] for r in rows]
+        if not all(math.isnan(v) for v in vals):
+            out[key] = float(np.mean(vals))
+    return out
+
+
+def nuscenes_metrics(rows: list[dict[str, Any]], samples: list[Sample], occupancy: str | Path) -> dict[str, float]:
+    """L2 and collision (percent) at 1/2/3 s + average, ``stp3/...`` and ``uniad/...`` keys."""
+    from autodrive_p3.metrics.occupancy import load_occupancy
+    from autodrive_p3.metrics.open_loop import evaluate
+
+    pred = np.array([np.asarray(r["planning"])[:, :2] for r in rows])
+    gt = np.array([s.future for s in samples])
+    refs = [s.metric_ref for s in samples]
+    out: dict[str, float] = {}
+    for convention in ("stp3", "uniad"):
+        occ, valid = load_occupancy(occupancy, refs, convention)
+        r = evaluate(pred, gt, occ, mask=valid, convention=convention)
+        for kind, scale in (("l2", 1.0), ("collision", 100.0)):
+            vals = [r[f"{kind}_{t}s"] * scale for t in (1, 2, 3)]
+            for t, v in zip((1, 2, 3), vals, strict=True):
+                out[f"{convention}/{kind}_{t}s"] = float(v)
+            out[f"{convention}/{kind}_avg"] = float(np.mean(vals))
+    return out
+
+
+def navsim_metrics(
+    rows: list[dict[str, Any]], samples: list[Sample], cases: Mapping[str, dict]
+) -> tuple[dict[str, float], list[dict[str, float]]]:
+    """PDMS v1 and EPDMS v2 (human filter off / on) with sub-metrics; also the per-sample v1 / v2 scores."""
+    from autodrive_p3.metrics.pdms import aggregate, score_dataset
+    from autodrive_p3.rewards.functions import answer_to_navsim_poses
+
+    missing = [s.metric_ref for s in samples if s.metric_ref not in cases]
+    if missing:
+        raise KeyError(f"no metric case for metric_ref {missing[0]!r} ({len(missing)} NAVSIM samples without one)")
+    poses = {s.metric_ref: answer_to_navsim_poses(r["planning"]) for s, r in zip(samples, rows, strict=True)}
+    chosen = [cases[s.metric_ref] for s in samples]
+    out: dict[str, float] = {}
+    per: dict[str, dict[str, float]] = {s.metric_ref: {} for s in samples}
+    for name, version, hpf in (("pdms_v1", "v1", False), ("epdms_v2", "v2", False), ("epdms_v2_hpf", "v2", True)):
+        scored = score_dataset(chosen, poses, version=version, human_penalty_filter=hpf)
+        for k, v in aggregate(scored).items():
+            if k != "n":
+                out[f"{name}/{k}"] = v
+        out[name] = out.pop(f"{name}/score")
+        for row in scored:
+            per[row["token"]][name] = float(row["score"])
+    return out, [per[s.metric_ref] for s in samples]
+
+
+def read_cases_folder(folder: str | Path) -> dict[str, dict]:
+    """``token -> case`` from every ``*.jsonl`` file of a metric-case folder (validated by ``metric_case``)."""
+    from autodrive_p3.metrics.metric_case import read_cases
+
+    files = sorted(Path(folder).glob("*.jsonl"))
+    if not files:
+        raise FileNotFoundError(f"{folder}: no metric-case *.jsonl files")
+    return {c["token"]: c for f in files for c in read_cases(f)}

@@ -1,0 +1,96 @@
+"""evaluate: every policy of ``evaluate.models`` answers the test split of every benchmark; answers are scored.
+
+A policy is a model folder under ``models_dir`` (``base``, ``sft``, ...; answered by the ``evaluate.generation``
+backend: hf in process, or openai = a vLLM server of that folder) or a baseline (``constant_velocity``,
+``ego_mlp`` trained here on the train split, ``gt``). Scoring (``autodrive_p3.evaluation.scoring``): nuScenes L2 /
+collision in ST-P3 and UniAD conventions, NAVSIM PDMS v1 and EPDMS v2 (human filter off / on), perception and
+prediction scores, unparsable rate (unparsable answers are planned by the constant-velocity fallback), latency.
+
+Reads:  ${common.models_dir}/<model>, ${common.data_dir}/p3/<benchmark>/samples.parquet (test, train for ego_mlp),
+        ${common.data_dir}/p3/nuscenes/occupancy.parquet, NAVSIM metric cases (evaluate.navsim_cases)
+Writes: reports/evaluate/<model>/<benchmark>/{metrics.json,predictions.parquet}, reports/evaluate/metrics.json
+Run:    python -m stages.evaluate
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+import pyarrow as pa
+
+from autodrive_p3.config import Params, flatten, load_params, to_dict
+from autodrive_p3.data.sources import read_split
+from autodrive_p3.data.store import write_table
+from autodrive_p3.evaluation.baselines import BASELINES, BaselinePolicy, EgoMLP
+from autodrive_p3.evaluation.scoring import (
+    navsim_metrics,
+    nuscenes_metrics,
+    read_cases_folder,
+    score_answers,
+    summary,
+)
+from autodrive_p3.policy.generate import make_backend
+from autodrive_p3.tracking import start_run
+
+
+def make_policy(name: str, params: Params):
+    cfg, common = params.evaluate, params.common
+    if name == "ego_mlp":
+        mlps = {}
+        for bench in cfg.benchmarks:
+            mlps[bench] = EgoMLP(cfg.ego_mlp.hidden, cfg.ego_mlp.epochs, cfg.ego_mlp.lr, common.seed)
+            mlps[bench].fit(read_split(common.data_dir, bench, "train", "fast"))
+        return BaselinePolicy(name, mlps)
+    if name in BASELINES:
+        return BaselinePolicy(name)
+    return make_backend(cfg.generation, Path(common.models_dir) / name)
+
+
+def _json_safe(d: dict) -> dict:
+    return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in d.items()}
+
+
+def main(params: Params) -> dict[str, float]:
+    cfg, common = params.evaluate, params.common
+    out_root = Path(common.reports_dir) / "evaluate"
+    data = Path(common.data_dir)
+    cases = read_cases_folder(data / cfg.navsim_cases) if "navsim" in cfg.benchmarks else {}
+    tests = {b: read_split(data, b, "test", "fast", cfg.max_samples) for b in cfg.benchmarks}
+    for b, samples in tests.items():
+        if not samples:
+            raise ValueError(f"{data}/p3/{b}/samples.parquet: no test samples")
+    results: dict[str, dict[str, dict]] = {}
+    logged = {"evaluate": to_dict(cfg), "common": to_dict(common)}
+    with start_run(params.tracking, "evaluate", logged) as tracker:
+        for name in cfg.models:
+            t0 = time.perf_counter()
+            policy = make_policy(name, params)
+            results[name] = {}
+            for bench, samples in tests.items():
+                generations = policy.generate(samples, cfg.mode)
+                rows = score_answers(samples, generations, policy.perceives)
+                metrics = summary(rows)
+                if bench == "nuscenes":
+                    metrics.update(nuscenes_metrics(rows, samples, data / "p3" / "nuscenes" / "occupancy.parquet"))
+                else:
+                    bench_metrics, per_sample = navsim_metrics(rows, samples, cases)
+                    metrics.update(bench_metrics)
+                    for r, p in zip(rows, per_sample, strict=True):
+                        r.update(p)
+                folder = out_root / name / bench
+                folder.mkdir(parents=True, exist_ok=True)
+                (folder / "metrics.json").write_text(json.dumps(_json_safe(metrics), indent=2, sort_keys=True) + "\n")
+                write_table(pa.Table.from_pylist(rows), folder / "predictions.parquet")
+                tracker.log_metrics({f"{name}/{bench}/{k}": v for k, v in metrics.items() if not math.isnan(v)})
+                results[name][bench] = _json_safe(metrics)
+            results[name]["seconds"] = time.perf_counter() - t0
+        (out_root / "metrics.json").write_text(json.dumps(results, indent=2, sort_keys=True) + "\n")
+        tracker.log_artifact(out_root / "metrics.json")
+    return flatten(results)
+
+
+if __name__ == "__main__":
+    main(load_params())

@@ -1,0 +1,42 @@
+"""evaluate stage on fixture data: baselines and an (untrained, unparsable) model, reports per model x benchmark."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import pyarrow.parquet as pq
+import pytest
+
+pytest.importorskip("autodrive_p3.metrics.open_loop")  # lands with P3-05
+pytest.importorskip("autodrive_p3.metrics.pdms")  # lands with P3-08
+
+from stages import base_model, evaluate  # noqa: E402
+from tests.factories import tmp_params, write_eval_fixture, write_fixture  # noqa: E402
+
+
+def test_evaluate_stage(tmp_path, monkeypatch):
+    params = tmp_params(tmp_path, monkeypatch)
+    generation = dataclasses.replace(params.evaluate.generation, max_new_tokens=4)
+    ev = dataclasses.replace(
+        params.evaluate,
+        models=("base", "constant_velocity", "ego_mlp", "gt"),
+        generation=generation,
+        ego_mlp=dataclasses.replace(params.evaluate.ego_mlp, epochs=20),
+    )
+    params = dataclasses.replace(params, evaluate=ev)
+    write_fixture(tmp_path, n_train=3, n_test=2)
+    write_eval_fixture(tmp_path)
+    base_model.main(params)
+    flat = evaluate.main(params)
+    report = json.loads((tmp_path / "reports/evaluate/metrics.json").read_text())
+    assert flat["gt.nuscenes.stp3/l2_3s"] == 0.0 and report["gt"]["nuscenes"]["perception"] == 1.0
+    # 4 new tokens cannot make a six-tag answer: every base answer falls back to constant velocity.
+    assert report["base"]["navsim"]["unparsable_rate"] == 1.0
+    for bench, key in (("nuscenes", "uniad/l2_avg"), ("nuscenes", "stp3/collision_avg"), ("navsim", "pdms_v1")):
+        assert report["base"][bench][key] == report["constant_velocity"][bench][key]
+    assert report["base"]["nuscenes"]["perception"] == 0.0
+    preds = pq.read_table(tmp_path / "reports/evaluate/ego_mlp/navsim/predictions.parquet").to_pylist()
+    assert len(preds) == 2 and all(r["parsed"] for r in preds) and "pdms_v1" in preds[0]
+    per_model = json.loads((tmp_path / "reports/evaluate/base/nuscenes/metrics.json").read_text())
+    assert per_model == report["base"]["nuscenes"]
