@@ -56,3 +56,69 @@ stages:
     metrics:
       - reports/dataset_report/metrics.json:
           cache: false
+  base_model:
+    cmd: python -m stages.base_model
+    deps:
+      - stages/base_model.py
+      - src/autodrive_p3/policy/tiny.py
+      - src/autodrive_p3/policy/model.py
+      - src/autodrive_p3/data/prompts.py
+      - ${common.data_dir}/p3/nuscenes/samples.parquet
+      - ${common.data_dir}/p3/navsim/samples.parquet
+    params:
+      - common.seed
+      - model
+      - sft.sources
+    outs:
+      - ${common.models_dir}/base
+    metrics:
+      - ${common.reports_dir}/base_model/metrics.json:
+          cache: false
+  sft:
+    cmd: python -m stages.sft
+    deps:
+      - stages/sft.py
+      - src/autodrive_p3/training/sft.py
+      - src/autodrive_p3/data/prompts.py
+      - src/autodrive_p3/data/sources.py
+      - src/autodrive_p3/policy/model.py
+      - ${common.models_dir}/base
+      - ${common.data_dir}/p3/nuscenes/samples.parquet
+      - ${common.data_dir}/p3/navsim/samples.parquet
+    params:
+      - common.seed
+      - sft
+    outs:
+      - ${common.models_dir}/sft
+      - ${common.models_dir}/sft-checkpoints:
+          persist: true
+          cache: false
+    metrics:
+      - ${common.reports_dir}/sft/metrics.json:
+          cache: false
+    plots:
+      - ${common.reports_dir}/sft/curve.csv:
+          x: step
+          y: loss
+          cache: false
+  evaluate:
+    cmd: python -m stages.evaluate
+    deps:
+      - stages/evaluate.py
+      - src/autodrive_p3/evaluation
+      - src/autodrive_p3/policy
+      - src/autodrive_p3/data/prompts.py
+      - src/autodrive_p3/metrics
+      - src/autodrive_p3/rewards
+      - ${common.models_dir}/base
+      - ${common.models_dir}/sft
+      - ${common.data_dir}/p3/nuscenes/samples.parquet
+      - ${common.data_dir}/p3/nuscenes/occupancy.parquet
+      - ${common.data_dir}/p3/navsim/samples.parquet
+      - ${common.data_dir}/${evaluate.navsim_cases}
+    params:
+      - common.seed
+      - evaluate
+    metrics:  # per-model folders reports/evaluate/<model>/<benchmark>/ are rewritten on every run
+      - ${common.reports_dir}/evaluate/metrics.json:
+          cache: false

@@ -200,6 +200,129 @@ class DatasetReportConfig:
 
 
 @dataclass(frozen=True)
+class TinyModelConfig:
+    """Sizes of the embedded default's tiny Qwen2.5-VL (random weights); see :mod:`autodrive_p3.policy.tiny`."""
+
+    vocab_size: int  # upper bound of the BPE vocabulary trained on the prompts and answers
+    hidden_size: int
+    intermediate_size: int
+    num_hidden_layers: int
+    num_attention_heads: int
+    num_key_value_heads: int
+    max_position_embeddings: int
+    vision_depth: int
+    vision_hidden_size: int
+    vision_intermediate_size: int
+    vision_num_heads: int
+    frame_pixels: int  # processor min = max pixels of one frame (W x H of the stored frames)
+
+    def __post_init__(self) -> None:
+        if self.vocab_size < 300:
+            raise ValueError(f"vocab_size must be >= 300 (256 bytes + special tokens), got {self.vocab_size}")
+        if self.hidden_size % self.num_attention_heads:
+            raise ValueError("hidden_size must be divisible by num_attention_heads")
+        if (self.hidden_size // self.num_attention_heads) % 8:
+            raise ValueError("head dimension (hidden_size / num_attention_heads) must be a multiple of 8 (M-RoPE)")
+        if self.num_attention_heads % self.num_key_value_heads:
+            raise ValueError("num_attention_heads must be divisible by num_key_value_heads")
+        if self.vision_hidden_size % self.vision_num_heads or (self.vision_hidden_size // self.vision_num_heads) % 4:
+            raise ValueError("vision head dimension must be an integer multiple of 4 (2D rotary)")
+        if self.frame_pixels % (28 * 28):
+            raise ValueError(f"frame_pixels must be a multiple of 28 x 28 = 784, got {self.frame_pixels}")
+        if min(self.num_hidden_layers, self.vision_depth, self.max_position_embeddings) < 1:
+            raise ValueError("layer counts and max_position_embeddings must be >= 1")
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Which base VLM. ``base: tiny`` builds the tiny model; anything else is a local Qwen2.5-VL folder."""
+
+    base: str
+    tiny: TinyModelConfig
+
+    def __post_init__(self) -> None:
+        if not self.base:
+            raise ValueError("base must be 'tiny' or the path of a local Qwen2.5-VL folder")
+
+
+@dataclass(frozen=True)
+class SFTConfig:
+    """Cold-start SFT. ``trainer`` is ``trl.SFTConfig`` verbatim (checked by TRL when the stage builds it)."""
+
+    sources: tuple[str, ...]  # benchmarks in the training set (one model over all of them)
+    mode: Literal["fast", "detailed"]  # fast: labels only (samples.parquet); detailed: with CoT (cot.parquet)
+    max_train_samples: int  # per source; 0 = the whole train split
+    register: bool  # register the final model folder as a version of tracking.registered_model
+    trainer: dict[str, Any]
+
+    def __post_init__(self) -> None:
+        if not self.sources or any(s not in ("nuscenes", "navsim") for s in self.sources):
+            raise ValueError(f"sources must be a non-empty subset of [nuscenes, navsim], got {list(self.sources)}")
+        if self.max_train_samples < 0:
+            raise ValueError("max_train_samples must be >= 0")
+        for key in ("output_dir", "dataset_kwargs", "remove_unused_columns", "report_to", "seed"):
+            if key in self.trainer:
+                raise ValueError(f"trainer.{key} is set by the stage; remove it from params")
+
+
+@dataclass(frozen=True)
+class GenerationConfig:
+    """How a policy answers: backend, sampling (greedy when temperature is 0), batching / concurrency."""
+
+    backend: Literal["hf", "openai"]  # hf: transformers generate in process; openai: a vLLM server over HTTP
+    max_new_tokens: int
+    temperature: float  # 0 = greedy
+    top_p: float
+    batch_size: int  # hf: prompts per generate call
+    concurrency: int  # openai: requests in flight at once
+    base_url: str  # openai: e.g. http://127.0.0.1:8000/v1 (infra/vllm/serve.sh infer)
+    served_model: str  # openai: the server's --served-model-name
+    timeout_s: float  # openai: per request
+
+    def __post_init__(self) -> None:
+        if self.max_new_tokens < 1 or self.batch_size < 1 or self.concurrency < 1:
+            raise ValueError("max_new_tokens, batch_size and concurrency must be >= 1")
+        if self.temperature < 0 or not 0 < self.top_p <= 1:
+            raise ValueError("temperature must be >= 0 and top_p in (0, 1]")
+        if self.timeout_s <= 0:
+            raise ValueError("timeout_s must be > 0")
+
+
+@dataclass(frozen=True)
+class EgoMLPConfig:
+    """The ego-status MLP baseline (trained on the train split of each benchmark)."""
+
+    hidden: int
+    epochs: int
+    lr: float
+
+    def __post_init__(self) -> None:
+        if self.hidden < 1 or self.epochs < 1 or self.lr <= 0:
+            raise ValueError("hidden and epochs must be >= 1 and lr > 0")
+
+
+@dataclass(frozen=True)
+class EvaluateConfig:
+    """Which policies answer which benchmarks' test splits, and how."""
+
+    models: tuple[str, ...]  # model folders under models_dir, or baselines: constant_velocity, ego_mlp, gt
+    benchmarks: tuple[str, ...]
+    mode: Literal["fast", "detailed"]  # which prompt variant the models get
+    max_samples: int  # per benchmark; 0 = the whole test split
+    navsim_cases: str  # p3-metric-case/1 JSONL folder under common.data_dir (or absolute); token = metric_ref
+    generation: GenerationConfig
+    ego_mlp: EgoMLPConfig
+
+    def __post_init__(self) -> None:
+        if not self.models or len(set(self.models)) != len(self.models):
+            raise ValueError(f"models must be a non-empty list without repeats, got {list(self.models)}")
+        if not self.benchmarks or any(b not in ("nuscenes", "navsim") for b in self.benchmarks):
+            raise ValueError(f"benchmarks must be a subset of [nuscenes, navsim], got {list(self.benchmarks)}")
+        if self.max_samples < 0:
+            raise ValueError("max_samples must be >= 0")
+
+
+@dataclass(frozen=True)
 class Params:
     """The whole of params.yaml."""
 
@@ -210,6 +333,10 @@ class Params:
 
     build_data: BuildDataConfig
     dataset_report: DatasetReportConfig
+
+    model: ModelConfig
+    sft: SFTConfig
+    evaluate: EvaluateConfig
     # Stage sections are added here as stages land; params.yaml and this class must agree key for key.
 
 
@@ -346,9 +473,15 @@ __all__ = [
     "DatasetReportConfig",
     "CommonConfig",
     "ConfigError",
+    "EgoMLPConfig",
+    "EvaluateConfig",
+    "GenerationConfig",
+    "ModelConfig",
     "Params",
     "RewardWeightsConfig",
     "RewardsConfig",
+    "SFTConfig",
+    "TinyModelConfig",
     "TrackingConfig",
     "WorldConfig",
     "WorldSourceConfig",
