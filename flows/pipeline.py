@@ -50,14 +50,18 @@ def repro_stage(stage: str, root: Path = REPO_ROOT) -> str:
 
 
 @flow(name="autodrive-p3-pipeline", log_prints=True)
-def pipeline(stages: list[str] | None = None, root: str | None = None) -> list[str]:
-    """Run ``stages`` (default: every stage of dvc.yaml) one after another, in the given order."""
+def pipeline(
+    stages: list[str] | None = None, root: str | None = None, retries: int = 2, retry_delay_s: float = 10.0
+) -> list[str]:
+    """Run ``stages`` (default: every stage of dvc.yaml) one after another, in the given order.
+
+    A stage that fails is retried ``retries`` times, ``retry_delay_s`` apart (transient node or I/O failures);
+    a stage that keeps failing fails the flow and nothing after it runs.
+    """
     root_path = Path(root) if root else REPO_ROOT
     order = stages or dvc_stages(root_path)
-    done = []
-    for stage in order:
-        done.append(repro_stage(stage, root_path))
-    return done
+    run = repro_stage.with_options(retries=retries, retry_delay_seconds=retry_delay_s)
+    return [run(stage, root_path) for stage in order]
 
 
 if __name__ == "__main__":

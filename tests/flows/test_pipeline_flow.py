@@ -54,4 +54,14 @@ def test_flow_runs_dvc_stages_in_order(harness, dvc_repo):
 def test_failing_stage_fails_the_flow(harness, dvc_repo):
     (dvc_repo / "dvc.yaml").write_text(f'stages:\n  bad:\n    cmd: {sys.executable} -c "raise SystemExit(3)"\n')
     with pytest.raises(RuntimeError, match="dvc repro bad failed"):
-        pipeline(stages=["bad"], root=str(dvc_repo))
+        pipeline(stages=["bad"], root=str(dvc_repo), retries=0)
+
+
+def test_flaky_stage_is_retried(harness, dvc_repo):
+    # fails on its first attempt (leaving a marker), succeeds on the retry
+    script = "import os,sys; os.path.exists('tried') or (open('tried','w').close(), sys.exit(1)); open('ok.txt','w')"
+    (dvc_repo / "dvc.yaml").write_text(
+        f'stages:\n  flaky:\n    cmd: {sys.executable} -c "{script}"\n    outs: [ok.txt]\n'
+    )
+    assert pipeline(stages=["flaky"], root=str(dvc_repo), retries=1, retry_delay_s=0) == ["flaky"]
+    assert (dvc_repo / "ok.txt").exists() and (dvc_repo / "tried").exists()
