@@ -46,6 +46,8 @@ import math
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 SCHEMA = "p3-metric-case/1"
 MAP_LAYERS = ("ROADBLOCK", "ROADBLOCK_CONNECTOR", "LANE", "LANE_CONNECTOR", "INTERSECTION", "CARPARK_AREA")
 OBJECT_TYPES = ("VEHICLE", "PEDESTRIAN", "BICYCLE", "TRAFFIC_CONE", "BARRIER", "CZONE_SIGN", "GENERIC_OBJECT")
@@ -83,11 +85,18 @@ def _rows(value: Any, field: str, width: int, min_len: int = 0, exact_len: int |
     rows = _list(value, field, min_len)
     if exact_len is not None and len(rows) != exact_len:
         raise MetricCaseError(f"{field}: expected {exact_len} rows, got {len(rows)}")
-    for i, row in enumerate(rows):
+    try:  # fast path: a rectangular array of finite ints/floats (no bools, no strings)
+        arr = np.asarray(rows)
+        if arr.shape == (len(rows), width) and arr.dtype.kind in "iuf" and np.isfinite(arr).all():
+            return
+    except (ValueError, TypeError):
+        pass
+    for i, row in enumerate(rows):  # slow path, to name the offending element
         if not isinstance(row, list) or len(row) != width:
             raise MetricCaseError(f"{field}[{i}]: expected a list of {width} numbers, got {row!r}")
         for j, v in enumerate(row):
             _num(v, f"{field}[{i}][{j}]")
+    raise MetricCaseError(f"{field}: expected rows of {width} finite numbers")
 
 
 def _check_keys(obj: Any, field: str, required: tuple[str, ...], optional: tuple[str, ...] = ()) -> dict:

@@ -59,12 +59,17 @@ class CaseGeometry:
     route_lane: np.ndarray  # (P,) bool
     intersection: np.ndarray  # (P,) bool
     centerline: shapely.LineString
-    observations: dict[str, Observation]
+    objects: list[dict]  # the case's objects, turned into each version's Observation on first use
     red_lights: list[tuple[shapely.Polygon, frozenset[int]]]
     past: np.ndarray  # (K, 11) past human states for history comfort
     ref_states: np.ndarray  # (41, 11) simulated PDM reference
     human_states: np.ndarray  # (41, 11) simulated human trajectory
-    memo: dict = field(default_factory=dict)  # per-version results of the reference and the human
+    memo: dict = field(default_factory=dict)  # per-version observations, results of the reference and the human
+
+    def observation(self, version: str) -> Observation:
+        if ("obs", version) not in self.memo:
+            self.memo[("obs", version)] = _observation(self.objects, self.init, version)
+        return self.memo[("obs", version)]
 
 
 def build(case: dict) -> CaseGeometry:
@@ -95,7 +100,7 @@ def build(case: dict) -> CaseGeometry:
         route_lane=lane & np.array([i in route for i in ids], dtype=bool),
         intersection=layers == "INTERSECTION",
         centerline=centerline,
-        observations={v: _observation(case, init, v) for v in OBS_LAST_STEP},
+        objects=case["objects"],
         red_lights=red,
         past=sim.interpolate_past(np.asarray(case["past_human"], dtype=np.float64)),
         ref_states=states[0],
@@ -103,9 +108,8 @@ def build(case: dict) -> CaseGeometry:
     )
 
 
-def _observation(case: dict, init: np.ndarray, version: str) -> Observation:
+def _observation(objects: list[dict], init: np.ndarray, version: str) -> Observation:
     last = OBS_LAST_STEP[version]
-    objects = case["objects"]
     if version == "v2":
         # navsim v2 non-reactive traffic: tracks whose box overlaps the initial ego box at t0 are removed
         c, s = np.cos(init[sim.H]), np.sin(init[sim.H])
@@ -118,14 +122,15 @@ def _observation(case: dict, init: np.ndarray, version: str) -> Observation:
                 sim.WIDTH,
             )
         )
-        keep = []
-        for o in objects:
-            first = o["states"][0]
-            if first[0] == 0:
-                box = shapely.polygons(box_corners(first[1], first[2], first[3], o["length"], o["width"]))
-                if shapely.intersects(box, ego):
-                    continue
-            keep.append(o)
+        at_t0 = [o for o in objects if o["states"][0][0] == 0]
+        if at_t0:
+            first = np.array([o["states"][0] for o in at_t0], dtype=np.float64)
+            dims = np.array([[o["length"], o["width"]] for o in at_t0], dtype=np.float64)
+            boxes = shapely.polygons(box_corners(first[:, 1], first[:, 2], first[:, 3], dims[:, 0], dims[:, 1]))
+            removed = {o["track_token"] for o, hit in zip(at_t0, shapely.intersects(boxes, ego), strict=True) if hit}
+        else:
+            removed = set()
+        keep = [o for o in objects if o["track_token"] not in removed]
         objects = keep
     rows, tracks, dims = [], [], []
     tokens, is_agent, stopped = [], [], []

@@ -84,7 +84,7 @@ def _submetrics(geom: ng.CaseGeometry, states: np.ndarray, version: Version, wit
     polys = ng.footprints(coords)  # (B, T)
     flat_polys = polys.reshape(-1)
     bounds = np.concatenate([coords[..., :4, :].min(axis=2), coords[..., :4, :].max(axis=2)], axis=-1).reshape(-1, 4)
-    obs = geom.observations[version]
+    obs = geom.observation(version)
     speed = np.hypot(states[..., sim.VX], states[..., sim.VY])
     risky = areas.multiple_lanes | areas.non_drivable
     out: dict[str, np.ndarray] = {}
