@@ -75,12 +75,16 @@ class CaseGeometry:
 def build(case: dict) -> CaseGeometry:
     """Precompute everything of ``case`` (a valid ``p3-metric-case/1`` dict) that does not depend on a candidate."""
     init = sim.initial_state(case["ego"])
-    polys = shapely.polygons([np.asarray(m["polygon"], dtype=np.float64) for m in case["map"]])
+    polys = np.empty(len(case["map"]), dtype=object)  # rings of different lengths: one polygon at a time
+    polys[:] = [shapely.polygons(np.asarray(m["polygon"], dtype=np.float64)) for m in case["map"]]
     layers = np.array([m["layer"] for m in case["map"]], dtype=object)
     ids = [m["id"] for m in case["map"]]
     route = set(case["route_lane_ids"])
     lane = np.isin(layers, LANE_LAYERS)
-    centerline = shapely.linestrings(np.asarray(case["centerline"], dtype=np.float64)[:, :2])
+    xy = np.asarray(case["centerline"], dtype=np.float64)[:, :2]
+    # same line without repeated consecutive points (GEOS warns on their zero-length segments; values unchanged)
+    xy = xy[np.concatenate([[True], np.any(np.diff(xy, axis=0) != 0, axis=1)])]
+    centerline = shapely.linestrings(xy if len(xy) > 1 else np.repeat(xy, 2, axis=0))
     shapely.prepare(centerline)
 
     connector = {m["id"]: p for m, p in zip(case["map"], polys, strict=True) if m["layer"] == "LANE_CONNECTOR"}

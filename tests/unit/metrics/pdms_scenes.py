@@ -36,7 +36,7 @@ def base_case(v: float = 10.0, token: str = "tok0", x: float = 0.0, y: float = Y
             {"id": "L1", "layer": "LANE", "polygon": rect(-60, 90, 0.0, 3.5)},
             {"id": "RB1", "layer": "ROADBLOCK", "polygon": rect(-60, 90, 3.5, 7.0)},
             {"id": "L2", "layer": "LANE", "polygon": rect(-60, 90, 3.5, 7.0)},
-            {"id": "X0", "layer": "INTERSECTION", "polygon": rect(90, 110, -3.5, 7.0)},
+            {"id": "X0", "layer": "INTERSECTION", "polygon": rect(90, 110, -3.5, 7.0) + [[90, 2.0]]},  # 5 points
             {"id": "C0", "layer": "LANE_CONNECTOR", "polygon": rect(90, 110, -3.5, 0.0)},
             {"id": "RB2", "layer": "ROADBLOCK", "polygon": rect(110, 250, -3.5, 3.5)},
             {"id": "L3", "layer": "LANE", "polygon": rect(110, 250, -3.5, 0.0)},
