@@ -1,10 +1,13 @@
 """Benchmark of the NAVSIM PDM scorer (metrics.pdms): median ms per trajectory on one core, trajectories/s on all.
 
-Scenes are navtest-sized synthetic cases (a 4-lane road with side streets: ~60 map polygons, 40 objects on the 5 s
-grid), each with 8 random rollouts, the GRPO reward's shape (256 prompts x 8). Reported: a cold first call (case
-geometry + PDM reference simulation built), ``score`` one trajectory at a time with the case cached (how the issue
-counts it, reference devkit: 87 ms v1 / 117 ms v2 / 171 ms v2 + human filter on these machines), ``score_many`` of
-the 8 rollouts in one call, and the throughput of a process pool over all cores.
+Scenes are navtest-sized synthetic cases (a road with side streets and car parks: ~70 map polygons, 40 objects on
+the 5 s grid), each with 8 random rollouts, the GRPO reward's shape (256 prompts x 8). Reported:
+
+* ``score()`` one trajectory at a time with the case cached, as the issue counts it: the median over trajectories
+  of each one's best of 3 runs (reference devkit on these 2-core machines: 87 ms v1, 117 ms v2, 171 ms v2 + filter);
+* ``score_many`` of the 8 rollouts in one call, per trajectory;
+* the cold first call on a case (case geometry, PDM reference and human simulation built);
+* trajectories/s of a process pool over all cores, cold cases included.
 
     OMP_NUM_THREADS=1 PYTHONPATH=src:. python benchmarks/bench_pdms.py [--cases 24] [--workers N]
 """
@@ -58,13 +61,14 @@ def navtest_like_case(seed: int) -> tuple[dict, np.ndarray]:
     return case, np.array(rollouts)
 
 
-def _median_ms(fn, repeats: int) -> float:
+def _best_ms(fn, repeats: int) -> float:
+    """Best of ``repeats`` wall times (timeit practice: the minimum is the least disturbed by other processes)."""
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t0)
-    return 1e3 * statistics.median(times)
+    return 1e3 * min(times)
 
 
 def _pool_task(args: tuple[int, str, bool]) -> int:
@@ -93,8 +97,8 @@ def main() -> None:
         per_traj = []
         for case, rollouts in data:
             for r in rollouts:
-                per_traj.append(_median_ms(lambda c=case, r=r, v=version, h=hpf: pdms.score(c, r, v, h), 3))
-        batched = [_median_ms(lambda c=c, r=r, v=version, h=hpf: pdms.score_many(c, r, v, h), 3) / 8 for c, r in data]
+                per_traj.append(_best_ms(lambda c=case, r=r, v=version, h=hpf: pdms.score(c, r, v, h), 3))
+        batched = [_best_ms(lambda c=c, r=r, v=version, h=hpf: pdms.score_many(c, r, v, h), 3) / 8 for c, r in data]
         print(
             f"{label:16s} one core: score() median {statistics.median(per_traj):6.2f} ms/traj "
             f"(p90 {np.percentile(per_traj, 90):6.2f}); score_many(8) {statistics.median(batched):6.2f} ms/traj; "

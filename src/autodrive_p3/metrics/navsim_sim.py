@@ -99,6 +99,13 @@ def interpolate_poses(init: np.ndarray, poses: np.ndarray) -> np.ndarray:
     return out
 
 
+def _cumsum0(x: np.ndarray) -> np.ndarray:
+    """Cumulative sum along axis 1 with a leading 0 (integrates derivatives from an initial condition)."""
+    out = np.zeros((x.shape[0], x.shape[1] + 1))
+    np.cumsum(x, axis=1, out=out[:, 1:])
+    return out
+
+
 def _fit_profiles(poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Velocity and curvature profiles (B, 40) fitted to (B, 41, 3) poses by regularised least squares."""
     b, n, _ = poses.shape
@@ -118,7 +125,7 @@ def _fit_profiles(poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     normal = np.einsum("bki,bkj->bij", a_mat, a_mat) + JERK_PENALTY * (diff.T @ diff)
     rhs = np.einsum("bki,bk->bi", a_mat, dxy.reshape(b, 2 * m))
     sol = np.linalg.solve(normal, rhs[..., None])[..., 0]
-    velocity = sol[:, :1] + np.pad(np.cumsum(sol[:, 1:] * DT, axis=1), ((0, 0), (1, 0)))  # (B, m)
+    velocity = sol[:, :1] + _cumsum0(sol[:, 1:] * DT)  # (B, m)
 
     # 2. dh_i = dt * v_i * (k0 + dt * sum_{1<=j<=i} kr_j); unknowns [k0, kr_1..kr_{m-1}]
     c_mat = np.tril(np.ones((m, m)))[None] * (velocity[..., None] * DT**2)
@@ -128,7 +135,7 @@ def _fit_profiles(poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     normal = np.einsum("bki,bkj->bij", c_mat, c_mat) + reg
     rhs = np.einsum("bki,bk->bi", c_mat, dh)
     sol = np.linalg.solve(normal, rhs[..., None])[..., 0]
-    curvature = sol[:, :1] + np.pad(np.cumsum(sol[:, 1:] * DT, axis=1), ((0, 0), (1, 0)))
+    curvature = sol[:, :1] + _cumsum0(sol[:, 1:] * DT)
     return velocity, curvature
 
 

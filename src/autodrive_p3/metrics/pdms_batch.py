@@ -14,7 +14,6 @@ from __future__ import annotations
 import json
 import math
 import multiprocessing as mp
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -47,7 +46,7 @@ def read_trajectories(path: str | Path) -> list[dict]:
     return out
 
 
-def _init_worker(cases_path: str) -> None:
+def _load_cases(cases_path: str) -> None:
     _WORKER_CASES.clear()
     _WORKER_CASES.update({c["token"]: c for c in read_cases(cases_path)})
 
@@ -71,7 +70,7 @@ def score_files(
     if extended_comfort and version != "v2":
         raise ValueError("extended comfort exists in navsim v2 only (use version v2)")
     trajectories = read_trajectories(trajectories_path)
-    _init_worker(str(cases_path))  # validates every case up front (and serves workers=1)
+    _load_cases(str(cases_path))  # validates every case up front; forked workers inherit them
     cases = dict(_WORKER_CASES)
     groups: dict[str, list[int]] = {}
     for i, rec in enumerate(trajectories):
@@ -86,25 +85,25 @@ def score_files(
     ]
     rows: list[dict | None] = [None] * len(trajectories)
     states: dict[str, np.ndarray] = {}
-    with tqdm(total=len(trajectories), disable=not progress, desc=f"PDMS {version}", unit="traj") as bar:
-        for lines, scored, st in _run(tasks, str(cases_path), workers):
-            for j, (i, row) in enumerate(zip(lines, scored, strict=True)):
-                rec = trajectories[i]
-                rows[i] = {**{k: v for k, v in rec.items() if k != "poses"}, **row}
-                if extended_comfort:
-                    states[rec["token"]] = st[j]
-            bar.update(len(lines))
+    # fork (before the progress bar's thread starts): workers inherit the parsed cases, nothing is re-read
+    pool = mp.get_context("fork").Pool(workers) if workers > 1 else None
+    try:
+        chunk = max(1, len(tasks) // (8 * workers))
+        results = pool.imap_unordered(_score_group, tasks, chunksize=chunk) if pool else map(_score_group, tasks)
+        with tqdm(total=len(trajectories), disable=not progress, desc=f"PDMS {version}", unit="traj") as bar:
+            for lines, scored, st in results:
+                for j, (i, row) in enumerate(zip(lines, scored, strict=True)):
+                    rec = trajectories[i]
+                    rows[i] = {**{k: v for k, v in rec.items() if k != "poses"}, **row}
+                    if extended_comfort:
+                        states[rec["token"]] = st[j]
+                bar.update(len(lines))
+    finally:
+        if pool is not None:
+            pool.terminate()
     if extended_comfort:
         pdms.add_extended_comfort(rows, states, pdms.previous_frames(cases.values()))
     return rows  # type: ignore[return-value]
-
-
-def _run(tasks: list, cases_path: str, workers: int) -> Iterator:
-    if workers <= 1:
-        yield from map(_score_group, tasks)
-        return
-    with mp.get_context("spawn").Pool(workers, initializer=_init_worker, initargs=(cases_path,)) as pool:
-        yield from pool.imap_unordered(_score_group, tasks, chunksize=max(1, len(tasks) // (8 * workers)))
 
 
 def to_json_line(row: dict) -> str:
