@@ -61,14 +61,16 @@ def navtest_like_case(seed: int) -> tuple[dict, np.ndarray]:
     return case, np.array(rollouts)
 
 
-def _best_ms(fn, repeats: int) -> float:
-    """Best of ``repeats`` wall times (timeit practice: the minimum is the least disturbed by other processes)."""
-    times = []
+def _best_ms(fn, repeats: int) -> tuple[float, float]:
+    """Best of ``repeats`` (wall ms, CPU ms of this process): the minimum is the least disturbed by other processes,
+    and CPU time does not count the time other processes hold the core (the machines are shared)."""
+    wall, cpu = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - t0)
-    return 1e3 * min(times)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return 1e3 * min(wall), 1e3 * min(cpu)
 
 
 def _pool_task(args: tuple[int, str, bool]) -> int:
@@ -91,18 +93,20 @@ def main() -> None:
         cold = []
         for case, rollouts in data:  # first call on each case: geometry + reference (+ human) built
             pdms._CACHE.pop(id(case), None)
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             pdms.score(case, rollouts[0], version, hpf)
-            cold.append(time.perf_counter() - t0)
+            cold.append(time.process_time() - t0)
         per_traj = []
         for case, rollouts in data:
             for r in rollouts:
                 per_traj.append(_best_ms(lambda c=case, r=r, v=version, h=hpf: pdms.score(c, r, v, h), 3))
-        batched = [_best_ms(lambda c=c, r=r, v=version, h=hpf: pdms.score_many(c, r, v, h), 3) / 8 for c, r in data]
+        batched = [_best_ms(lambda c=c, r=r, v=version, h=hpf: pdms.score_many(c, r, v, h), 3) for c, r in data]
+        wall, cpu = np.array(per_traj).T
+        b_wall, b_cpu = np.array(batched).T / 8
         print(
-            f"{label:16s} one core: score() median {statistics.median(per_traj):6.2f} ms/traj "
-            f"(p90 {np.percentile(per_traj, 90):6.2f}); score_many(8) {statistics.median(batched):6.2f} ms/traj; "
-            f"cold first call {1e3 * statistics.median(cold):6.2f} ms"
+            f"{label:16s} one core: score() median {np.median(cpu):5.2f} ms CPU / {np.median(wall):5.2f} ms wall "
+            f"per traj (p90 CPU {np.percentile(cpu, 90):5.2f}); score_many(8) {np.median(b_cpu):5.2f} ms CPU / "
+            f"{np.median(b_wall):5.2f} wall per traj; cold first call {1e3 * statistics.median(cold):5.2f} ms CPU"
         )
         tasks = [(s, version, hpf) for s in range(args.cases)]
         with mp.get_context("spawn").Pool(args.workers) as pool:
