@@ -407,3 +407,42 @@ def test_bad_poses_and_version():
         pdms.score(base_case(), [[0.0, 0.0]] * 8)
     with pytest.raises(ValueError, match="version"):
         pdms.score(base_case(), straight(10), "v3")
+
+
+def _plain_simulation(init, ref):
+    """The tracker + bicycle loop written plainly (numpy, matrix-product lateral LQR), for one proposal."""
+    vel, curv = sim._fit_profiles(ref[None])
+    vel, curv = vel[0], curv[0]
+    s, out = init.copy(), [init.copy()]
+    for i in range(40):
+        r_idx = min(i + 10, len(vel) - 1)
+        kappa = np.array([curv[min(i + k, r_idx)] for k in range(10)])
+        v0, v_ref = s[sim.VX], vel[r_idx]
+        if v_ref <= 0.2 and v0 <= 0.2:
+            acc_cmd, rate_cmd = -0.5 * (v0 - v_ref), 0.0
+        else:
+            acc_cmd = -1.0 * 10.0 * (v0 - v_ref) / (1.0 * 10.0 * 1.0 + 1.0)
+            dx, dy, rh = s[0] - ref[i, 0], s[1] - ref[i, 1], ref[i, 2]
+            x0 = np.array([-dx * np.sin(rh) + dy * np.cos(rh), np.arctan2(np.sin(s[2] - rh), np.cos(s[2] - rh)), s[7]])
+            rate_cmd = _literal_lateral(x0, v0 + acc_cmd * 0.1 * np.arange(10), kappa)
+        n = s.copy()
+        acc = 0.1 / 0.3 * (acc_cmd - s[sim.AX]) + s[sim.AX]
+        rate = (0.1 / 0.15 * (0.1 * rate_cmd) + s[7] - s[7]) / 0.1
+        n[0], n[1] = s[0] + v0 * np.cos(s[2]) * 0.1, s[1] + v0 * np.sin(s[2]) * 0.1
+        n[2] = sim.wrap(s[2] + v0 * np.tan(s[7]) / sim.WHEEL_BASE * 0.1)
+        n[3], n[4], n[5], n[6] = v0 + acc * 0.1, 0.0, acc, 0.0
+        n[7] = np.clip(s[7] + rate * 0.1, -np.pi / 3, np.pi / 3)
+        n[8], n[9] = rate, n[3] * np.tan(n[7]) / sim.WHEEL_BASE
+        n[10] = (n[9] - s[9]) / 0.1
+        out.append(n)
+        s = n
+    return np.array(out)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_simulation_equals_plain_loop(seed):
+    case, poses = random_case(seed)
+    case["ego"].update(ax=0.7, ay=0.2, tire_angle=0.03, yaw_rate=0.02)
+    init = sim.initial_state(case["ego"])
+    ref = sim.interpolate_poses(init, sim.relative_to_global(init[:3], poses[None]))
+    np.testing.assert_allclose(sim.simulate(init, ref)[0], _plain_simulation(init, ref[0]), atol=1e-9)
