@@ -9,7 +9,7 @@ the 5 s grid), each with 8 random rollouts, the GRPO reward's shape (256 prompts
 * the cold first call on a case (case geometry, PDM reference and human simulation built);
 * trajectories/s of a process pool over all cores, cold cases included.
 
-    OMP_NUM_THREADS=1 PYTHONPATH=src:. python benchmarks/bench_pdms.py [--cases 24] [--workers N]
+    OMP_NUM_THREADS=1 python benchmarks/bench_pdms.py [--cases 24] [--workers N]   (or: make bench)
 """
 
 from __future__ import annotations
@@ -18,12 +18,16 @@ import argparse
 import multiprocessing as mp
 import os
 import statistics
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
 from autodrive_p3.metrics import pdms
-from tests.unit.metrics.pdms_scenes import base_case, obj, rect
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the test scenes, also under `make bench`
+from tests.unit.metrics.pdms_scenes import base_case, obj, rect  # noqa: E402
 
 MODES = (("v1", False), ("v2", False), ("v2", True))
 

@@ -28,8 +28,9 @@ Required keys::
                         states: [[step, x, y, heading, vx, vy], ...]}]
                       box centre, global velocity; step on the 0.1 s grid from t0 (int 0..50, strictly
                       increasing); an object exists only at its listed steps. v1 reads steps 0..50, v2 0..40.
-    red_lights        [{lane_connector_id: str, steps: [int, ...]}]: steps (0..40) at which that on-route lane
-                      connector's light is red (v2 traffic-light compliance; ignored by v1)
+    red_lights        [{lane_connector_id: str, steps: [int, ...]}]: steps (0..40) at which that lane connector's
+                      light is red (v2 traffic-light compliance; ignored by v1). As in navsim, only connectors that
+                      are on the route and have a LANE_CONNECTOR polygon in ``map`` count.
     pdm_reference     8 x [x, y, heading]: the PDM-Closed proposal (relative, 0.5 s)
     human_trajectory  8 x [x, y, heading]: the logged human future (relative, 0.5 s; human penalty filter)
     past_human        [[t, x, y, heading, vx, vy, ax, ay], ...]: logged past ego states (global, t <= 0, 0.5 s

@@ -9,7 +9,8 @@ Re-implemented from ../shared/reference/metrics.md §2 (facts read from navsim a
 normalised by the better of the two, as in navsim: never batch candidates together for EP). ``score_many`` scores
 several candidates of one case (GRPO rollouts) with one batched simulation, each still against the reference
 alone. Per-case geometry (map tree, observation boxes, simulated reference and human) is built once and cached,
-so scoring many trajectories of one case pays for it once. ``score_dataset`` adds v2's two-frame extended comfort
+so scoring many trajectories of one case pays for it once (the cache is keyed by the case object: treat a case
+as read-only once scored, or pass a new dict). ``score_dataset`` adds v2's two-frame extended comfort
 (EC) between consecutive frames of a log and ``aggregate`` gives the dataset means.
 
 Candidate poses: float (8, 3) [x, y, heading], x forward, y left, relative to the rear axle at t0, 0.5 s apart.
