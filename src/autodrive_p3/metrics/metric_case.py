@@ -28,8 +28,9 @@ Required keys::
                         states: [[step, x, y, heading, vx, vy], ...]}]
                       box centre, global velocity; step on the 0.1 s grid from t0 (int 0..50, strictly
                       increasing); an object exists only at its listed steps. v1 reads steps 0..50, v2 0..40.
-    red_lights        [{lane_connector_id: str, steps: [int, ...]}]: steps (0..40) at which that on-route lane
-                      connector's light is red (v2 traffic-light compliance; ignored by v1)
+    red_lights        [{lane_connector_id: str, steps: [int, ...]}]: steps (0..40) at which that lane connector's
+                      light is red (v2 traffic-light compliance; ignored by v1). As in navsim, only connectors that
+                      are on the route and have a LANE_CONNECTOR polygon in ``map`` count.
     pdm_reference     8 x [x, y, heading]: the PDM-Closed proposal (relative, 0.5 s)
     human_trajectory  8 x [x, y, heading]: the logged human future (relative, 0.5 s; human penalty filter)
     past_human        [[t, x, y, heading, vx, vy, ax, ay], ...]: logged past ego states (global, t <= 0, 0.5 s
@@ -45,6 +46,8 @@ import json
 import math
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 SCHEMA = "p3-metric-case/1"
 MAP_LAYERS = ("ROADBLOCK", "ROADBLOCK_CONNECTOR", "LANE", "LANE_CONNECTOR", "INTERSECTION", "CARPARK_AREA")
@@ -83,11 +86,18 @@ def _rows(value: Any, field: str, width: int, min_len: int = 0, exact_len: int |
     rows = _list(value, field, min_len)
     if exact_len is not None and len(rows) != exact_len:
         raise MetricCaseError(f"{field}: expected {exact_len} rows, got {len(rows)}")
-    for i, row in enumerate(rows):
+    try:  # fast path: a rectangular array of finite ints/floats (no bools, no strings)
+        arr = np.asarray(rows)
+        if arr.shape == (len(rows), width) and arr.dtype.kind in "iuf" and np.isfinite(arr).all():
+            return
+    except (ValueError, TypeError):
+        pass
+    for i, row in enumerate(rows):  # slow path, to name the offending element
         if not isinstance(row, list) or len(row) != width:
             raise MetricCaseError(f"{field}[{i}]: expected a list of {width} numbers, got {row!r}")
         for j, v in enumerate(row):
             _num(v, f"{field}[{i}][{j}]")
+    raise MetricCaseError(f"{field}: expected rows of {width} finite numbers")
 
 
 def _check_keys(obj: Any, field: str, required: tuple[str, ...], optional: tuple[str, ...] = ()) -> dict:
