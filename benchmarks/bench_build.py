@@ -137,20 +137,17 @@ def main() -> None:
         t0 = time.perf_counter()
         open_nuscenes(root, "v1.0-bench")  # the table load alone (the build below does it again)
         load_s = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        b = nuscenes_to_files(root, "v1.0-bench", {"train": "all"}, tmp / "p.parquet", tmp / "po.parquet",
-                              tmp / "pf", rules)  # fmt: skip
-        dt = time.perf_counter() - t0 - load_s  # the build opens the dataset again (tables only, imports cached)
-        per_kf = dt / n_kf
-        print(
-            f"nuScenes-sized: {len(b.samples)} samples ({n_kf} key frames, {b.stats.get('nuscenes_candidates', 0):.0f}"
-            f" candidate objects) in {dt:.2f} s = {len(b.samples) / dt:.1f} samples/s, {n_kf / dt:.1f} key frames/s"
-        )
-        est = per_kf * NUSCENES_KEY_FRAMES / 60
-        print(
-            f"devkit import {import_s:.2f} s, table load {load_s:.2f} s; estimate for {NUSCENES_KEY_FRAMES} key "
-            f"frames on one process: {est:.1f} min (+ the table load of the real dataset)"
-        )
+        for workers in (1, 2):
+            t0 = time.perf_counter()
+            b = nuscenes_to_files(root, "v1.0-bench", {"train": "all"}, tmp / "p.parquet", tmp / "po.parquet",
+                                  tmp / "pf", rules, workers=workers)  # fmt: skip
+            dt = time.perf_counter() - t0 - load_s  # the build loads the tables again; imports are cached
+            est = dt / n_kf * NUSCENES_KEY_FRAMES / 60
+            print(f"nuScenes-sized, workers={workers}: {len(b.samples)} samples ({n_kf} key frames, "
+                  f"{b.stats.get('nuscenes_candidates', 0):.0f} candidate objects) in {dt:.2f} s = "
+                  f"{len(b.samples) / dt:.1f} samples/s, {n_kf / dt:.1f} key frames/s; "
+                  f"{NUSCENES_KEY_FRAMES} key frames: {est:.1f} min")  # fmt: skip
+        print(f"devkit import {import_s:.2f} s, table load {load_s:.2f} s (once per build; scales with the dataset)")
 
 
 if __name__ == "__main__":

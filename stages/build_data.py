@@ -40,6 +40,7 @@ def main(params: Params) -> dict[str, float]:
                 out / "occupancy.parquet",
                 out / "frames",
                 rules,
+                workers=cfg.workers,
             )
         else:
             build = navsim_to_files(

@@ -61,6 +61,7 @@ def build_nuscenes_cmd(
     occupancy: Path = typer.Option(None, help="collision GT file (default: <out folder>/occupancy.parquet)"),
     frames: Path = typer.Option(None, help="frame folder (default: <out folder>/frames)"),
     params: Path = typer.Option(Path("params.yaml"), help="labelling rules from its build_data section"),
+    workers: int = typer.Option(0, help="parallel processes (default: build_data.workers)"),
 ) -> None:
     """Build P3 samples + collision GT from a nuScenes-format dataroot (through the official devkit)."""
     from autodrive_p3.data.build import nuscenes_to_files, rules_from
@@ -78,6 +79,7 @@ def build_nuscenes_cmd(
             frames or out.parent / "frames",
             rules_from(cfg),
             update,
+            workers or cfg.workers,
         )
     print(f"{len(build.samples)} samples -> {out}")
 

@@ -76,6 +76,7 @@ class BuildDataConfig:
     navsim_frame_interval: int  # every n-th eligible NAVSIM frame becomes a sample (navtest: 1)
     large_vehicle_length_m: float  # NAVSIM "vehicle" boxes longer than this are trucks
     jpeg_quality: int  # of the stored model-input frames
+    workers: int  # processes building nuScenes scenes in parallel (same output for any value)
     command: CommandRule
     keyobjects: KeyObjectRule
     action: ActionRule
@@ -89,6 +90,8 @@ class BuildDataConfig:
                 raise ValueError(f"{name}: {bad[0]!r} is not a P3 split {SPLITS}")
         if self.navsim_frame_interval < 1:
             raise ValueError(f"navsim_frame_interval must be >= 1, got {self.navsim_frame_interval}")
+        if self.workers < 1:
+            raise ValueError(f"workers must be >= 1, got {self.workers}")
         if not 1 <= self.jpeg_quality <= 100:
             raise ValueError(f"jpeg_quality must be in 1..100, got {self.jpeg_quality}")
 

@@ -43,10 +43,13 @@ def nuscenes_to_files(
     frames_dir: str | Path,
     rules: Rules,
     progress: Progress | None = None,
+    workers: int = 1,
 ) -> Build:
     """Build every ``{P3 split: devkit split}`` of a nuScenes dataroot into one samples file + its collision GT."""
     shutil.rmtree(frames_dir, ignore_errors=True)
-    builds = [build_nuscenes(dataroot, version, s, frames_dir, rules, label, progress) for label, s in splits.items()]
+    builds = [
+        build_nuscenes(dataroot, version, s, frames_dir, rules, label, progress, workers) for label, s in splits.items()
+    ]
     build = _merge(builds)
     write_samples(build.samples, samples_path)
     write_occupancy(build.occupancy, occupancy_path)

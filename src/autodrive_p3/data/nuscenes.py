@@ -29,6 +29,7 @@ raises :class:`~autodrive_p3.data.images.ImageError` naming the jpg.
 from __future__ import annotations
 
 import json
+import multiprocessing
 import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -259,51 +260,67 @@ def build_nuscenes(
     rules: Rules,
     label: str | None = None,
     progress: Callable[[int, int], None] | None = None,
+    workers: int = 1,
 ) -> Build:
     """Samples and collision GT of every eligible key frame of ``split``; frames are written under ``frames_dir``.
 
     ``progress(n, total)`` is called after each scene with its number of key frames and the split's total.
+    ``workers`` > 1 builds scenes in forked processes (the loaded tables are shared copy-on-write); the result is
+    the same, in the same order.
     """
     dataroot = Path(dataroot)
     nusc = open_nuscenes(dataroot, version)
     scenes = scenes_of_split(nusc, split)
     if not scenes:
         raise DatasetError(f"{nusc.table_root}/scene.json: no scene of split {split!r}")
-    label = label or default_label(split)
-    can_speed = _CanSpeed(dataroot)
-    build = Build()
-    written: set[str] = set()
+    _JOB.update(nusc=nusc, dataroot=dataroot, scenes=scenes, rules=rules, label=label or default_label(split),
+                can_speed=_CanSpeed(dataroot), frames_dir=frames_dir)  # fmt: skip
     total = sum(int(s.get("nbr_samples", 0)) for s in scenes)
-    n_past, n_fut = HISTORY["nuscenes"], HORIZON["nuscenes"]
-    for scene in scenes:
-        samples, token = [], scene["first_sample_token"]
-        while token:
-            samples.append(_get(nusc, "sample", token, f"scene {scene['name']}"))
-            token = samples[-1]["next"]
-        lidar = [_channel(nusc, s, "LIDAR_TOP") for s in samples]
-        s2g = [_sensor_to_global(nusc, sd) for sd in lidar]
-        anns = [_annotations(nusc, s) for s in samples]
-        for i in range(n_past, len(samples) - n_fut):
-            _one(
-                nusc,
-                dataroot,
-                scene,
-                samples,
-                lidar,
-                s2g,
-                anns,
-                i,
-                rules,
-                label,
-                can_speed,
-                frames_dir,
-                written,
-                build,
-            )
-        build.count("nuscenes_key_frames", len(samples))
-        if progress:
-            progress(len(samples), total)
+    build = Build()
+    try:
+        if workers > 1:
+            with multiprocessing.get_context("fork").Pool(workers) as pool:
+                parts = pool.imap(_scene_job, range(len(scenes)))
+                for part in parts:
+                    _absorb(build, part, progress, total)
+        else:
+            for k in range(len(scenes)):
+                _absorb(build, _scene_job(k), progress, total)
+    finally:
+        _JOB.clear()
     build.count("nuscenes_scenes", len(scenes))
+    return build
+
+
+_JOB: dict[str, Any] = {}  # what a scene job needs; set before forking so workers inherit it
+
+
+def _absorb(build: Build, part: Build, progress, total: int) -> None:
+    build.samples += part.samples
+    build.occupancy += part.occupancy
+    for k, v in part.stats.items():
+        build.count(k, v)
+    if progress:
+        progress(int(part.stats.get("nuscenes_key_frames", 0)), total)
+
+
+def _scene_job(k: int) -> Build:
+    """All samples of scene ``k`` of ``_JOB['scenes']`` (a scene's frames belong to it alone)."""
+    j = _JOB
+    nusc, scene = j["nusc"], j["scenes"][k]
+    n_past, n_fut = HISTORY["nuscenes"], HORIZON["nuscenes"]
+    build, written = Build(), set()
+    samples, token = [], scene["first_sample_token"]
+    while token:
+        samples.append(_get(nusc, "sample", token, f"scene {scene['name']}"))
+        token = samples[-1]["next"]
+    lidar = [_channel(nusc, s, "LIDAR_TOP") for s in samples]
+    s2g = [_sensor_to_global(nusc, sd) for sd in lidar]
+    anns = [_annotations(nusc, s) for s in samples]
+    for i in range(n_past, len(samples) - n_fut):
+        _one(nusc, j["dataroot"], scene, samples, lidar, s2g, anns, i, j["rules"], j["label"], j["can_speed"],
+             j["frames_dir"], written, build)  # fmt: skip
+    build.count("nuscenes_key_frames", len(samples))
     build.count("nuscenes_frames_written", len(written))
     return build
 

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -96,6 +98,13 @@ def test_speed_from_can_bus_and_fallback_from_ego_poses(root, tmp_path):
     with_can = build_nuscenes(root, fx.VERSION, "mini_train", tmp_path / "g", RULES)
     assert with_can.samples[0].speed == pytest.approx(fx.CAN_SPEED)
     assert "nuscenes_speed_fallback" not in with_can.stats
+
+
+def test_parallel_build_gives_the_same_samples(root, build, tmp_path):
+    par = build_nuscenes(root, fx.VERSION, "mini_train", tmp_path / "p", RULES, workers=2)
+    strip = [dataclasses.replace(s, frames=tuple(Path(f).name for f in s.frames)) for s in build.samples]
+    assert [dataclasses.replace(s, frames=tuple(Path(f).name for f in s.frames)) for s in par.samples] == strip
+    assert par.occupancy == build.occupancy and par.stats == build.stats
 
 
 def test_frames_are_six_front_images_resized(build):
