@@ -16,24 +16,38 @@ from tests.conftest import REPO_ROOT
 from tests.fixtures import navsim_tiny, nuscenes_tiny
 
 
-@pytest.fixture
-def params(tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)
-    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path}/mlflow.db")
-    nuscenes_tiny.make_nuscenes(tmp_path / "data" / "world" / "nuscenes", version="v1.0-p3synth")
-    navsim_tiny.make_navsim(tmp_path / "data" / "world" / "navsim")
+@pytest.fixture(scope="module")
+def world(tmp_path_factory):
+    """The fixtures laid out as ``data/world`` under one folder, the build_data stage run once on them."""
+    root = tmp_path_factory.mktemp("repo")
+    nuscenes_tiny.make_nuscenes(root / "data" / "world" / "nuscenes", version="v1.0-p3synth")
+    navsim_tiny.make_navsim(root / "data" / "world" / "navsim")
     p = load_params(REPO_ROOT / "params.yaml")
     cfg = dataclasses.replace(
         p.build_data,
         nuscenes_version="v1.0-p3synth",  # not an official version: the report treats the data as synthetic
         nuscenes_splits={"train": "mini_train"},
         navsim_splits={"test": navsim_tiny.SPLIT},
+        workers=1,
     )
-    return dataclasses.replace(p, build_data=cfg)
+    params = dataclasses.replace(p, build_data=cfg)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(root)
+        mp.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{root}/mlflow.db")
+        metrics = build_data.main(params)
+    return root, params, metrics
 
 
-def test_build_data_then_dataset_report(params, tmp_path):
-    metrics = build_data.main(params)
+@pytest.fixture
+def params(world, monkeypatch):
+    root, params, _ = world
+    monkeypatch.chdir(root)
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{root}/mlflow.db")
+    return params
+
+
+def test_build_data_then_dataset_report(world, params):
+    tmp_path, _, metrics = world
     assert metrics["nuscenes_samples_train"] == 2 and metrics["navsim_samples_test"] == 3
     nus = read_samples(tmp_path / "data/p3/nuscenes/samples.parquet")
     nav = read_samples(tmp_path / "data/p3/navsim/samples.parquet")
@@ -78,10 +92,10 @@ def test_cli_build_commands(tmp_path):
 
 
 @pytest.mark.parametrize(("source", "sample_id"), [("nuscenes", "s06"), ("navsim", navsim_tiny.token(3))])
-def test_show_renders_a_png_with_the_projected_trajectory(params, tmp_path, source, sample_id):
+def test_show_renders_a_png_with_the_projected_trajectory(world, params, source, sample_id):
     from autodrive_p3.data.show import find_sample, navsim_trajectory_pixels, nuscenes_trajectory_pixels, show
 
-    build_data.main(params)
+    tmp_path = world[0]
     sample = find_sample(sample_id, [tmp_path / "data/p3" / source / "samples.parquet"])
     world = tmp_path / "data/world"
     if source == "nuscenes":
@@ -93,3 +107,16 @@ def test_show_renders_a_png_with_the_projected_trajectory(params, tmp_path, sour
     assert np.all(np.diff(px[:, 1]) < 0)  # farther waypoints are higher in the image
     out = show(sample_id, tmp_path / "data", world, "v1.0-p3synth", tmp_path / "show.png")
     assert out.stat().st_size > 10_000
+
+
+def test_cli_show(world, params):
+    from typer.testing import CliRunner
+
+    from autodrive_p3.cli import app
+
+    tmp_path = world[0]
+    r = CliRunner().invoke(app, ["show", "s07", "--params", str(REPO_ROOT / "params.yaml"), "--out", "s07.png"])
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "s07.png").stat().st_size > 10_000
+    r = CliRunner().invoke(app, ["show", "nope", "--params", str(REPO_ROOT / "params.yaml")])
+    assert r.exit_code != 0 and "sample 'nope' not found" in str(r.exception)
