@@ -179,3 +179,12 @@ def test_missing_image_names_the_file(root, tmp_path):
 def test_missing_log_folder_is_an_error(tmp_path):
     with pytest.raises(DatasetError, match=r"navsim_logs/test: no log pickles"):
         build_navsim(tmp_path, "test", tmp_path / "f", RULES)
+
+
+def test_malformed_metric_cases_name_the_file(root, tmp_path):
+    bad = tmp_path / "root"
+    shutil.copytree(root, bad)
+    (bad / "metric_cases").mkdir(exist_ok=True)
+    (bad / "metric_cases" / f"{fx.SPLIT}.jsonl").write_text('{"token": "a"}\n{"no_token": 1}\n')
+    with pytest.raises(DatasetError, match=rf"metric_cases/{fx.SPLIT}\.jsonl: line 2"):
+        build_navsim(bad, fx.SPLIT, tmp_path / "f", RULES)
