@@ -13,7 +13,8 @@ from pathlib import Path
 
 from autodrive_p3.config import BuildDataConfig
 from autodrive_p3.data.navsim import build_navsim
-from autodrive_p3.data.nuscenes import Build, Rules, build_nuscenes
+from autodrive_p3.data.common import Build, Rules
+from autodrive_p3.data.nuscenes import build_nuscenes
 from autodrive_p3.data.occupancy import write_occupancy
 from autodrive_p3.data.store import write_samples
 

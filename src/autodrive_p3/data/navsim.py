@@ -42,7 +42,7 @@ from PIL import Image
 
 from autodrive_p3.data.images import load_image, repo_relative, save_frame
 from autodrive_p3.data.keyobjects import box_corners, clip_box, key_reason, object_action, project_box
-from autodrive_p3.data.nuscenes import Build, DatasetError, Rules
+from autodrive_p3.data.common import Build, DatasetError, Rules
 from autodrive_p3.frames import global_to_local, navsim_to_answer, quaternion_yaw, transform_matrix
 from autodrive_p3.types import CLASSES, HISTORY, HORIZON, STEP_S, KeyObject, Sample
 

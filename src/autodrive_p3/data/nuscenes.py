@@ -32,18 +32,16 @@ import json
 import multiprocessing
 import re
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from PIL import Image
 
+from autodrive_p3.data.common import Build, DatasetError, Rules
 from autodrive_p3.data.images import load_image, repo_relative, save_frame
 from autodrive_p3.data.keyobjects import (
-    ActionRule,
-    CommandRule,
-    KeyObjectRule,
     clip_box,
     ego_command,
     key_reason,
@@ -73,32 +71,6 @@ IMAGE_SIZE = (448, 252)  # paper: nuScenes frames resized to 448x252
 N_FRAMES = 6  # paper: 6 CAM_FRONT frames over 3 s
 OCC_CATEGORIES = ("vehicle.", "human.")  # what either collision protocol can use
 _SCENE_NAME = re.compile(r"^scene-\d{4}$")
-
-
-class DatasetError(ValueError):
-    """A dataset file is missing or malformed; the message names the file (and the record or field)."""
-
-
-@dataclass(frozen=True)
-class Rules:
-    """Everything a source builder needs besides the paths (filled from ``build_data`` params)."""
-
-    command: CommandRule
-    keyobjects: KeyObjectRule
-    action: ActionRule
-    jpeg_quality: int = 90
-
-
-@dataclass
-class Build:
-    """What a builder returns: the samples, the collision GT rows (nuScenes) and counters for the report."""
-
-    samples: list[Sample] = field(default_factory=list)
-    occupancy: list[dict[str, Any]] = field(default_factory=list)
-    stats: dict[str, float] = field(default_factory=dict)
-
-    def count(self, key: str, n: float = 1) -> None:
-        self.stats[key] = self.stats.get(key, 0) + n
 
 
 def check_tables(dataroot: str | Path, version: str) -> None:

@@ -17,7 +17,7 @@ from autodrive_p3.data.navsim import (
     crop_boxes,
     load_log,
 )
-from autodrive_p3.data.nuscenes import Rules
+from autodrive_p3.data.common import Rules
 from tests.fixtures import navsim_tiny as fx
 
 RULES = Rules(
