@@ -112,12 +112,17 @@ def main() -> None:
     rules = rules_from(cfg)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
+        t0 = time.perf_counter()
+        import nuscenes.nuscenes  # noqa: F401  (the devkit import, ~1-2 s once per process, timed apart)
+
+        print(f"devkit import: {time.perf_counter() - t0:.2f} s")
         if (args.world / "nuscenes" / cfg.nuscenes_version).is_dir():
             t0 = time.perf_counter()
             b = nuscenes_to_files(args.world / "nuscenes", cfg.nuscenes_version, cfg.nuscenes_splits,
                                   tmp / "n.parquet", tmp / "o.parquet", tmp / "nf", rules)  # fmt: skip
             dt = time.perf_counter() - t0
-            print(f"default world, nuScenes: {len(b.samples)} samples from {b.stats.get('nuscenes_key_frames', 0):.0f}"
+            kf = b.stats.get("nuscenes_key_frames", 0)
+            print(f"default world, nuScenes (workers=1, incl. table load): {len(b.samples)} samples from {kf:.0f}"
                   f" key frames in {dt:.2f} s = {len(b.samples) / dt:.1f} samples/s")  # fmt: skip
         if (args.world / "navsim" / "navsim_logs").is_dir():
             t0 = time.perf_counter()
@@ -132,9 +137,6 @@ def main() -> None:
         n_kf = make_dataroot(root, args.scenes, args.keyframes, args.objects)
         print(f"generated nuScenes-sized dataroot: {n_kf} key frames (1600x900) in {time.perf_counter() - t0:.1f} s")
         t0 = time.perf_counter()
-        open_nuscenes(root, "v1.0-bench")  # the devkit import (~2 s, once per process)
-        import_s = time.perf_counter() - t0
-        t0 = time.perf_counter()
         open_nuscenes(root, "v1.0-bench")  # the table load alone (the build below does it again)
         load_s = time.perf_counter() - t0
         for workers in (1, 2):
@@ -147,7 +149,7 @@ def main() -> None:
                   f"{b.stats.get('nuscenes_candidates', 0):.0f} candidate objects) in {dt:.2f} s = "
                   f"{len(b.samples) / dt:.1f} samples/s, {n_kf / dt:.1f} key frames/s; "
                   f"{NUSCENES_KEY_FRAMES} key frames: {est:.1f} min")  # fmt: skip
-        print(f"devkit import {import_s:.2f} s, table load {load_s:.2f} s (once per build; scales with the dataset)")
+        print(f"table load {load_s:.2f} s (once per build; scales with the dataset)")
 
 
 if __name__ == "__main__":
