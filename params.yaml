@@ -25,7 +25,7 @@ build_data:
   navsim_frame_interval: 1        # every n-th eligible NAVSIM frame is a sample (navtest uses 1)
   large_vehicle_length_m: 6.5     # NAVSIM has one "vehicle" class: longer boxes are labelled truck
   jpeg_quality: 90                # stored 448x252 / 672x168 model-input frames
-  workers: 2                      # processes building nuScenes scenes in parallel (same output for any value)
+  workers: 1                      # processes building nuScenes scenes in parallel (same output for any value)
   command:
     lateral_m: 2.0                # |x| at 3 s >= this: right (x > 0) / left (x < 0), as ST-P3
     stop_distance_m: 1.0          # ego moves less than this in 3 s: stop

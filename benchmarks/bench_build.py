@@ -140,11 +140,17 @@ def main() -> None:
         open_nuscenes(root, "v1.0-bench")  # the table load alone (the build below does it again)
         load_s = time.perf_counter() - t0
         for workers in (1, 2):
+            c0 = time.process_time()
             t0 = time.perf_counter()
             b = nuscenes_to_files(root, "v1.0-bench", {"train": "all"}, tmp / "p.parquet", tmp / "po.parquet",
                                   tmp / "pf", rules, workers=workers)  # fmt: skip
             dt = time.perf_counter() - t0 - load_s  # the build loads the tables again; imports are cached
             est = dt / n_kf * NUSCENES_KEY_FRAMES / 60
+            cpu = time.process_time() - c0  # this process only: meaningful for workers=1
+            if workers == 1:
+                print(f"  CPU time {cpu:.2f} s = {1000 * cpu / n_kf:.1f} ms per key frame -> "
+                      f"{cpu / n_kf * NUSCENES_KEY_FRAMES / 60:.1f} CPU-min for {NUSCENES_KEY_FRAMES} key frames "
+                      "(the wall time on an otherwise idle core)")  # fmt: skip
             print(f"nuScenes-sized, workers={workers}: {len(b.samples)} samples ({n_kf} key frames, "
                   f"{b.stats.get('nuscenes_candidates', 0):.0f} candidate objects) in {dt:.2f} s = "
                   f"{len(b.samples) / dt:.1f} samples/s, {n_kf / dt:.1f} key frames/s; "
