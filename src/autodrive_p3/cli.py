@@ -45,6 +45,12 @@ def _bar(desc: str, unit: str):
     return bar, update
 
 
+def _fail(e: Exception) -> typer.Exit:
+    """Bad input: the message (it names the file and the field) instead of a traceback; exit status 1."""
+    typer.echo(f"error: {e}", err=True)
+    return typer.Exit(1)
+
+
 def _rules(params: Path):
     from autodrive_p3.config import load_params
 
@@ -69,18 +75,21 @@ def build_nuscenes_cmd(
 
     cfg = _rules(params)
     bar, update = _bar(f"nuscenes {split}", "key frame")
-    with bar:
-        build = nuscenes_to_files(
-            dataroot,
-            version,
-            {label or default_label(split): split},
-            out,
-            occupancy or out.parent / "occupancy.parquet",
-            frames or out.parent / "frames",
-            rules_from(cfg),
-            update,
-            workers or cfg.workers,
-        )
+    try:
+        with bar:
+            build = nuscenes_to_files(
+                dataroot,
+                version,
+                {label or default_label(split): split},
+                out,
+                occupancy or out.parent / "occupancy.parquet",
+                frames or out.parent / "frames",
+                rules_from(cfg),
+                update,
+                workers or cfg.workers,
+            )
+    except ValueError as e:  # DatasetError, ImageError and bad split names are ValueErrors
+        raise _fail(e) from None
     print(f"{len(build.samples)} samples -> {out}")
 
 
@@ -102,17 +111,20 @@ def build_navsim_cmd(
     cfg = _rules(params)
     label = label or default_label(split)
     bar, update = _bar(f"navsim {split}", "log")
-    with bar:
-        build = navsim_to_files(
-            root,
-            {label: split},
-            out,
-            frames or out.parent / "frames",
-            rules_from(cfg),
-            cfg.navsim_frame_interval,
-            cfg.large_vehicle_length_m,
-            update,
-        )
+    try:
+        with bar:
+            build = navsim_to_files(
+                root,
+                {label: split},
+                out,
+                frames or out.parent / "frames",
+                rules_from(cfg),
+                cfg.navsim_frame_interval,
+                cfg.large_vehicle_length_m,
+                update,
+            )
+    except ValueError as e:  # DatasetError, UnsafePickleError and ImageError are ValueErrors
+        raise _fail(e) from None
     print(f"{len(build.samples)} samples -> {out}")
 
 

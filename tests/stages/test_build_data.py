@@ -89,6 +89,11 @@ def test_cli_build_commands(tmp_path):
                             "--out", str(tmp_path / "v/s.parquet"), "--params", params])  # fmt: skip
     assert r.exit_code == 0, r.output
     assert [s.split for s in read_samples(tmp_path / "v/s.parquet")] == ["train"] * 3
+    (tmp_path / "nus" / nuscenes_tiny.VERSION / "sample.json").write_text("[{")
+    r = runner.invoke(app, ["build", "nuscenes", "--dataroot", str(tmp_path / "nus"), "--version",
+                            nuscenes_tiny.VERSION, "--split", "mini_train", "--out", str(tmp_path / "x.parquet"),
+                            "--params", params])  # fmt: skip
+    assert r.exit_code == 1 and "sample.json: not valid JSON" in r.output
 
 
 @pytest.mark.parametrize(("source", "sample_id"), [("nuscenes", "s06"), ("navsim", navsim_tiny.token(3))])
