@@ -23,6 +23,7 @@ stages:
     deps:
       - stages/dataset_report.py
       - src/autodrive_p3/data/report.py
+      - src/autodrive_p3/data/store.py
       - ${common.data_dir}/p3/nuscenes/samples.parquet
       - ${common.data_dir}/p3/navsim/samples.parquet
     params:

@@ -73,8 +73,12 @@ OCC_CATEGORIES = ("vehicle.", "human.")  # what either collision protocol can us
 _SCENE_NAME = re.compile(r"^scene-\d{4}$")
 
 
-def check_tables(dataroot: str | Path, version: str) -> None:
-    """Each of the 13 tables exists and is a JSON list of records with a token (the devkit's errors name no file)."""
+def check_tables(dataroot: str | Path, version: str, parse: bool = True) -> None:
+    """Each of the 13 tables exists (and, with ``parse``, is a JSON list of records with a token).
+
+    The devkit's own errors name no file; parsing is only done after the devkit failed (see :func:`open_nuscenes`),
+    since the real tables are gigabytes.
+    """
     folder = Path(dataroot) / version
     if not folder.is_dir():
         raise DatasetError(f"{folder}: nuScenes version folder not found")
@@ -82,6 +86,8 @@ def check_tables(dataroot: str | Path, version: str) -> None:
         path = folder / f"{name}.json"
         if not path.is_file():
             raise DatasetError(f"{path}: table file not found")
+        if not parse:
+            continue
         try:
             records = json.loads(path.read_text())
         except (json.JSONDecodeError, UnicodeDecodeError) as e:
@@ -94,13 +100,14 @@ def check_tables(dataroot: str | Path, version: str) -> None:
 
 
 def open_nuscenes(dataroot: str | Path, version: str):
-    """A devkit ``NuScenes`` after :func:`check_tables`; devkit load errors are re-raised naming the version folder."""
+    """A devkit ``NuScenes``; a load failure is re-raised naming the bad table (or the version folder)."""
     from nuscenes.nuscenes import NuScenes
 
-    check_tables(dataroot, version)
+    check_tables(dataroot, version, parse=False)
     try:
         return NuScenes(version=version, dataroot=str(dataroot), verbose=False)
-    except Exception as e:  # the devkit raises KeyError, AssertionError or a bare Exception on a bad dataset
+    except Exception as e:  # the devkit raises JSONDecodeError, KeyError, AssertionError or a bare Exception
+        check_tables(dataroot, version)  # names the malformed table, if that is the cause
         raise DatasetError(f"{Path(dataroot) / version}: the devkit cannot load it ({type(e).__name__}: {e})") from e
 
 
