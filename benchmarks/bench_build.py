@@ -112,12 +112,17 @@ def main() -> None:
     rules = rules_from(cfg)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
+        t0 = time.perf_counter()
+        import nuscenes.nuscenes  # noqa: F401  (the devkit import, ~1-2 s once per process, timed apart)
+
+        print(f"devkit import: {time.perf_counter() - t0:.2f} s")
         if (args.world / "nuscenes" / cfg.nuscenes_version).is_dir():
             t0 = time.perf_counter()
             b = nuscenes_to_files(args.world / "nuscenes", cfg.nuscenes_version, cfg.nuscenes_splits,
                                   tmp / "n.parquet", tmp / "o.parquet", tmp / "nf", rules)  # fmt: skip
             dt = time.perf_counter() - t0
-            print(f"default world, nuScenes: {len(b.samples)} samples from {b.stats.get('nuscenes_key_frames', 0):.0f}"
+            kf = b.stats.get("nuscenes_key_frames", 0)
+            print(f"default world, nuScenes (workers=1, incl. table load): {len(b.samples)} samples from {kf:.0f}"
                   f" key frames in {dt:.2f} s = {len(b.samples) / dt:.1f} samples/s")  # fmt: skip
         if (args.world / "navsim" / "navsim_logs").is_dir():
             t0 = time.perf_counter()
@@ -132,25 +137,25 @@ def main() -> None:
         n_kf = make_dataroot(root, args.scenes, args.keyframes, args.objects)
         print(f"generated nuScenes-sized dataroot: {n_kf} key frames (1600x900) in {time.perf_counter() - t0:.1f} s")
         t0 = time.perf_counter()
-        open_nuscenes(root, "v1.0-bench")  # the devkit import (~2 s, once per process)
-        import_s = time.perf_counter() - t0
-        t0 = time.perf_counter()
         open_nuscenes(root, "v1.0-bench")  # the table load alone (the build below does it again)
         load_s = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        b = nuscenes_to_files(root, "v1.0-bench", {"train": "all"}, tmp / "p.parquet", tmp / "po.parquet",
-                              tmp / "pf", rules)  # fmt: skip
-        dt = time.perf_counter() - t0 - load_s  # the build opens the dataset again (tables only, imports cached)
-        per_kf = dt / n_kf
-        print(
-            f"nuScenes-sized: {len(b.samples)} samples ({n_kf} key frames, {b.stats.get('nuscenes_candidates', 0):.0f}"
-            f" candidate objects) in {dt:.2f} s = {len(b.samples) / dt:.1f} samples/s, {n_kf / dt:.1f} key frames/s"
-        )
-        est = per_kf * NUSCENES_KEY_FRAMES / 60
-        print(
-            f"devkit import {import_s:.2f} s, table load {load_s:.2f} s; estimate for {NUSCENES_KEY_FRAMES} key "
-            f"frames on one process: {est:.1f} min (+ the table load of the real dataset)"
-        )
+        for workers in (1, 2):
+            c0 = time.process_time()
+            t0 = time.perf_counter()
+            b = nuscenes_to_files(root, "v1.0-bench", {"train": "all"}, tmp / "p.parquet", tmp / "po.parquet",
+                                  tmp / "pf", rules, workers=workers)  # fmt: skip
+            dt = time.perf_counter() - t0 - load_s  # the build loads the tables again; imports are cached
+            est = dt / n_kf * NUSCENES_KEY_FRAMES / 60
+            cpu = time.process_time() - c0  # this process only: meaningful for workers=1
+            if workers == 1:
+                print(f"  CPU time {cpu:.2f} s = {1000 * cpu / n_kf:.1f} ms per key frame -> "
+                      f"{cpu / n_kf * NUSCENES_KEY_FRAMES / 60:.1f} CPU-min for {NUSCENES_KEY_FRAMES} key frames "
+                      "(the wall time on an otherwise idle core)")  # fmt: skip
+            print(f"nuScenes-sized, workers={workers}: {len(b.samples)} samples ({n_kf} key frames, "
+                  f"{b.stats.get('nuscenes_candidates', 0):.0f} candidate objects) in {dt:.2f} s = "
+                  f"{len(b.samples) / dt:.1f} samples/s, {n_kf / dt:.1f} key frames/s; "
+                  f"{NUSCENES_KEY_FRAMES} key frames: {est:.1f} min")  # fmt: skip
+        print(f"table load {load_s:.2f} s (once per build; scales with the dataset)")
 
 
 if __name__ == "__main__":
