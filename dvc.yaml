@@ -9,6 +9,7 @@ stages:
       - world
     outs:
       - ${common.data_dir}/world/nuscenes
+      - ${common.data_dir}/world/navsim
     metrics:
       - reports/world/metrics.json:
           cache: false

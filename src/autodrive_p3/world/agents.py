@@ -69,6 +69,7 @@ class Actor:
     a: float = 0.0
     lat: float = 0.0  # fixed lateral offset from the path (left +), e.g. a bicycle near the kerb
     stop_t: float = math.inf  # drive: brake to a standstill from this time on
+    go_t: float = 0.0  # drive: stand still until this time (a queue that moves off later)
 
     def pose(self) -> np.ndarray:
         """Box centre (x, y, yaw) in the global frame."""
@@ -125,31 +126,52 @@ def footprint_extent(length: float, width: float, rel_yaw: np.ndarray) -> tuple[
 
 @dataclass
 class WorldState:
-    """All actors at one instant: box centre poses float[N, 3], velocities float[N, 2], (length, width) float[N, 2]."""
+    """All actors at one instant: box centre poses float[N, 3], velocities float[N, 2], (length, width) float[N, 2],
+    and ``future`` float[N, len(PREDICT_S), 2]: where each actor will be over the next 3 s."""
 
     poses: np.ndarray
     vels: np.ndarray
     dims: np.ndarray
+    future: np.ndarray
+    vru: np.ndarray | None = None  # bool[N]: pedestrians and cyclists (always yielded to)
 
     @classmethod
     def of(cls, actors: list[Actor]) -> WorldState:
+        """The current state, with futures predicted along each actor's own path at its current speed (others
+        know which lane a vehicle follows, as a map-based predictor would)."""
         states = [a.state() for a in actors]
+        ts = np.array(PREDICT_S)
+        future = np.empty((len(actors), len(ts), 2))
+        for i, a in enumerate(actors):
+            if a.v < 0.05:
+                future[i] = states[i][0][:2]
+                continue
+            p = a.path.pose(a.s + a.v * ts)
+            future[i] = p[:, :2] + np.stack([-np.sin(p[:, 2]), np.cos(p[:, 2])], 1) * a.lat
+            future[i] += np.stack([np.cos(p[:, 2]), np.sin(p[:, 2])], 1) * a.centre_offset
         return cls(
             np.array([p for p, _ in states]),
             np.array([v for _, v in states]),
             np.array([(a.length, a.width) for a in actors]),
+            future,
+            np.array([a.cls in ("pedestrian", "bicycle") for a in actors]),
         )
 
 
-def plan_accel(actor: Actor, me: int, world: WorldState, light_states: dict[str, str], vcurve: np.ndarray) -> float:
+def plan_accel(
+    actor: Actor, me: int, world: WorldState, light_states: dict[str, str], vcurve: np.ndarray, others: bool = True
+) -> float:
     """The reactive longitudinal decision of a driving actor (ego or agent), m/s^2.
 
     ``world`` holds every actor (``me`` is this actor's index, ignored); ``light_states`` maps light id ->
-    green|yellow|red.
+    green|yellow|red. ``others=False`` skips the other actors (far-away traffic nobody sees: a speed-up).
     """
     v0 = desired_speed(actor, vcurve)
     front = actor.s + actor.centre_offset + actor.length / 2
     acc = idm_accel(actor.v, v0, 1e9, 0.0)
+    # Inside an intersection (past a stop line) an actor clears it: it no longer yields to crossing vehicles that
+    # are not already in its way (this is what keeps two yielding vehicles from blocking each other forever).
+    committed = any(2.0 < front - s_line < 30.0 for s_line, _ in actor.stop_lines)
     my_half_w = actor.width / 2 + 0.35
     here = actor.path.pose(actor.s)
     # Only what is ahead and not far to the side can matter (in the actor's heading frame).
@@ -158,11 +180,11 @@ def plan_accel(actor: Actor, me: int, world: WorldState, light_states: dict[str,
     fwd, side = c * dx + s_ * dy, -s_ * dx + c * dy
     near = (fwd > -2.0) & (fwd < 85.0) & (np.abs(side) < 8.0 + 0.5 * np.maximum(fwd, 0.0))
     near[me] = False
-    idx = np.flatnonzero(near)
+    idx = np.flatnonzero(near) if others else np.zeros(0, dtype=int)
     if len(idx):
         poses, vels, dims = world.poses[idx], world.vels[idx], world.dims[idx]
         n, m = len(idx), len(PREDICT_S)
-        pts = poses[:, None, :2] + vels[:, None, :] * np.array(PREDICT_S)[None, :, None]
+        pts = world.future[idx]
         s, d = actor.path.project(pts.reshape(-1, 2), window=(actor.s - 10.0, actor.s + 100.0))
         s, d = s.reshape(n, m), d.reshape(n, m)
         path_yaw = actor.path.pose(s[:, 0])[:, 2]
@@ -182,6 +204,8 @@ def plan_accel(actor: Actor, me: int, world: WorldState, light_states: dict[str,
             else:
                 # Crossing or oncoming: a stopped obstacle if it is (or will be within 3 s) in my corridor ahead.
                 hit = in_corr[j] & (s[j] - along[j] > front - 1.0)
+                if committed and not (world.vru is not None and world.vru[idx[j]]):
+                    hit[1:] = False
                 if not hit.any():
                     continue
                 gap = float(np.min(s[j][hit] - along[j])) - front
@@ -204,6 +228,9 @@ def step_actor(actor: Actor, acc: float, t: float, dt: float) -> None:
         return
     if t >= actor.stop_t:
         acc = -3.0  # a lead car braking to a stop
+    if t < actor.go_t:
+        actor.v, actor.a = 0.0, 0.0
+        return
     if actor.behaviour == "walk":
         actor.v = actor.v0 if t >= actor.start_t else 0.0
         actor.a = 0.0

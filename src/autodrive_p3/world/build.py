@@ -15,11 +15,11 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path as FsPath
 from typing import Any
 
-import numpy as np
-
 from autodrive_p3.config import WorldConfig, WorldSourceConfig
+from autodrive_p3.world.camera import navsim_rig, nuscenes_front
 from autodrive_p3.world.scenario import generate_scene
 from autodrive_p3.world.sim import simulate
+from autodrive_p3.world.stats import scene_stats, summarise
 
 PAPER_SIZES = {"nuscenes": {"scenes": 850, "keyframes": 40}, "navsim": {"scenes": 1382, "keyframes": 97}}
 PAPER_TEST_FRACTION = {"nuscenes": 150 / 850, "navsim": 136 / 1382}
@@ -70,7 +70,8 @@ def _nuscenes_job(tmp: str, cfg: WorldConfig, src: WorldSourceConfig, seed: int,
     log = simulate(scene)
     rec = write_scene(FsPath(tmp), scene, log, name, index, seed, src.width, src.height, cfg.supersample,
                       cfg.jpeg_quality)  # fmt: skip
-    return rec, {"intention": scene.intention, "cause": scene.cause, "frames": len(rec["sample"])}
+    stats = scene_stats(log, [nuscenes_front(src.width, src.height)], "nuscenes")
+    return rec, {"intention": scene.intention, "cause": scene.cause, "frames": len(rec["sample"]), "stats": stats}
 
 
 def build_nuscenes(cfg: WorldConfig, seed: int, out: FsPath) -> dict[str, float]:
@@ -100,10 +101,53 @@ def build_nuscenes(cfg: WorldConfig, seed: int, out: FsPath) -> dict[str, float]
         "nuscenes_frames": float(frames),
         "nuscenes_annotations": float(len(records["sample_annotation"])),
         "nuscenes_build_s": time.perf_counter() - t0,
-        **{
-            f"nuscenes_intention_{k}": float(np.mean([r["intention"] == k for _, r in results]))
-            for k in ("left", "right", "stop", "straight")
-        },  # fmt: skip
+        **summarise("nuscenes", [r["stats"] for _, r in results]),
+    }
+
+
+def navsim_splits(n: int, test_fraction: float) -> list[str]:
+    """Split of each log index: the last ``n_test`` logs are ``test``, the others ``trainval`` (OpenScene names).
+
+    >>> navsim_splits(4, 0.25)
+    ['trainval', 'trainval', 'trainval', 'test']
+    """
+    n_train, n_test = split_counts(n, test_fraction)
+    return ["trainval"] * n_train + ["test"] * n_test
+
+
+def _navsim_job(tmp: str, cfg: WorldConfig, src: WorldSourceConfig, seed: int, index: int, split: str):
+    from autodrive_p3.world.navsim_writer import log_name_of, write_log
+
+    scene = generate_scene(src, "navsim", seed, index, log_name_of(index))
+    log = simulate(scene)
+    frames, cases = write_log(FsPath(tmp), scene, log, index, split, seed, src.width, src.height, cfg.supersample,
+                              cfg.jpeg_quality)  # fmt: skip
+    stats = scene_stats(log, list(navsim_rig(src.width, src.height).values()), "navsim")
+    return split, cases, {"intention": scene.intention, "frames": len(frames), "stats": stats}
+
+
+def build_navsim(cfg: WorldConfig, seed: int, out: FsPath) -> dict[str, float]:
+    """Write the NAVSIM root ``out`` (logs, camera blobs, metric cases); returns summary figures."""
+    from autodrive_p3.world.navsim_writer import write_cases
+
+    t0 = time.perf_counter()
+    src = resolved(cfg, "navsim")
+    splits = navsim_splits(src.scenes, src.test_fraction)
+    tmp = out.with_name(out.name + ".tmp")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    results = _map(_navsim_job, [(str(tmp), cfg, src, seed, i, sp) for i, sp in enumerate(splits)], cfg.workers)
+    for split in sorted(set(splits)):
+        write_cases(tmp / "metric_cases" / f"{split}.jsonl", [c for sp, cs, _ in results if sp == split for c in cs])
+    _replace_dir(tmp, out)
+    return {
+        "navsim_logs": float(len(splits)),
+        "navsim_test_logs": float(splits.count("test")),
+        "navsim_frames": float(sum(r["frames"] for _, _, r in results)),
+        "navsim_metric_cases": float(sum(len(cs) for _, cs, _ in results)),
+        "navsim_build_s": time.perf_counter() - t0,
+        **summarise("navsim", [r["stats"] for _, _, r in results]),
     }
 
 
@@ -112,5 +156,6 @@ def build_world(cfg: WorldConfig, seed: int, out: FsPath) -> dict[str, float]:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     metrics = build_nuscenes(cfg, seed, out / "nuscenes")
+    metrics.update(build_navsim(cfg, seed, out / "navsim"))
     metrics["build_s"] = time.perf_counter() - t0
     return metrics

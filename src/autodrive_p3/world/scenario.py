@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from autodrive_p3.world.agents import DIMENSIONS, Actor
+from autodrive_p3.world.agents import B_COMF, DIMENSIONS, S0, Actor
 from autodrive_p3.world.roads import (
     LANE_WIDTH,
     Path,
@@ -95,7 +95,6 @@ def generate_scene(knobs: Any, source: str, seed: int, index: int, name: str) ->
     n_lanes = int(rng.integers(knobs.lanes_min, knobs.lanes_max + 1))
     limit = float(rng.uniform(*knobs.speed_limit))
     v_init = limit * float(rng.uniform(0.75, 1.0))
-    t_event = float(rng.uniform(0.35, 0.6)) * duration  # when the cause reaches the ego
     causes = {
         "left": ["intersection_turn", "intersection_turn", "curve"],
         "right": ["intersection_turn", "intersection_turn", "curve"],
@@ -103,7 +102,18 @@ def generate_scene(knobs: Any, source: str, seed: int, index: int, name: str) ->
         "straight": ["free", "slower_lead", "intersection_green", "gentle_curve"],
     }[intention]
     cause = causes[int(rng.integers(len(causes)))]
-    arrive_dist = v_init * t_event  # ego distance to the event point at t = 0
+    no_spawn: set[str] = set()
+    waiting = False
+    if intention == "stop":
+        # Stop scenes: half the time the ego already waits behind the cause (a red light, a queue, a blocking
+        # vehicle, pedestrians on a crossing); otherwise it arrives slowly and comes to rest early in the scene.
+        waiting = bool(rng.random() < 0.5)
+        v_init = 0.0 if waiting else limit * float(rng.uniform(0.35, 0.6))
+        arrive_dist = v_init**2 / (2 * B_COMF) + 1.0
+        t_event = v_init / B_COMF
+    else:
+        t_event = float(rng.uniform(0.3, 0.6)) * duration  # when the ego reaches the turn / light / lead
+        arrive_dist = v_init * t_event  # front bumper to the event point at t = 0
     ego_lane_idx = {"left": 0, "right": n_lanes - 1}.get(intention, int(rng.integers(n_lanes)))
     shoulder = bool(rng.random() < 0.6)
 
@@ -111,14 +121,15 @@ def generate_scene(knobs: Any, source: str, seed: int, index: int, name: str) ->
         arm = 140.0
         green, yellow = float(rng.uniform(10, 16)), 3.0
         cycle = (green, yellow, green + yellow + 2.0)
-        t_arr = arrive_dist / max(v_init, 1.0)
-        # Cycle position at the ego's arrival: inside green, or deep in red (c counts from the start of green).
-        c_arr = (
-            float(rng.uniform(green + yellow + 1.0, green + yellow + 3.0))
-            if cause == "red_light"
-            else float(rng.uniform(min(2.0, green - 4), green - 3.0))
-        )
-        local = intersection_road(n_lanes, arm, False, limit, cycle, phase=t_arr - c_arr)
+        # Cycle position at the ego's arrival (c counts from the start of green): inside green, just turned red,
+        # or anywhere in red for an ego already waiting (the light may turn green during the scene).
+        if waiting and cause == "red_light":
+            c_arr = float(rng.uniform(green + yellow, 2 * (green + yellow)))
+        elif cause == "red_light":
+            c_arr = float(rng.uniform(green + yellow + 0.5, green + yellow + 3.0))
+        else:
+            c_arr = float(rng.uniform(min(2.0, green - 4), green - 3.0))
+        local = intersection_road(n_lanes, arm, False, limit, cycle, phase=t_event - c_arr)
         inbound = [
             lid
             for lid, ln in local.lanes.items()
@@ -131,6 +142,8 @@ def generate_scene(knobs: Any, source: str, seed: int, index: int, name: str) ->
         conn = next(c for c in local.lanes[start].successors if local.lanes[c].turn == turn)
         route = [start, conn, local.lanes[conn].successors[0]]
         s_event = local.lanes[start].path.length
+        if turn == "left":  # no oncoming traffic to wait for: the turn happens within the scene
+            no_spawn = {lid for lid, ln in local.lanes.items() if ln.layer == "LANE" and _arm_of(ln.path) == 0}
     else:
         length = 260.0
         angle = 0.0
@@ -144,14 +157,14 @@ def generate_scene(knobs: Any, source: str, seed: int, index: int, name: str) ->
         start = fwd[ego_lane_idx]
         route = [start]
         s_event = length / 3 + (length / 6 if cause == "curve" else 0.0)
-    # Ego starts so that it reaches the event point near t_event.
-    s0 = max(5.0, s_event - arrive_dist)
+    # Ego starts so that its front bumper reaches the event point near t_event.
+    e = EGO[source]
+    s0 = max(5.0, s_event - arrive_dist - e["centre_offset"] - e["length"] / 2)
     if cause == "curve":
-        s0 = max(5.0, s_event - arrive_dist - 20.0)
+        s0 = max(5.0, s0 - 20.0)
     pose = (float(rng.uniform(-500, 500)), float(rng.uniform(-500, 500)), float(rng.uniform(-math.pi, math.pi)))
     m = transform_map(local, pose)
     ego_path = m.route_path(route)
-    e = EGO[source]
     ego = Actor(
         "ego",
         "car",
@@ -181,28 +194,32 @@ def generate_scene(knobs: Any, source: str, seed: int, index: int, name: str) ->
         v_lead = v_init if cause == "lead_brakes" else limit * float(rng.uniform(0.3, 0.6))
         if cls == "bicycle":
             v_lead = float(rng.uniform(4.0, 6.0))
-        lead = add(cls, ego_path, front0 + gap + DIMENSIONS[cls][0] / 2, v_lead, v_lead)
-        if cause == "lead_brakes":
-            lead.stop_t = t_event * float(rng.uniform(0.6, 1.0))
+        if waiting:  # a queue: the lead stands in front of the ego and drives off later (or not)
+            gap, v_lead = S0 + float(rng.uniform(0.0, 1.0)), 0.0
+        lead = add(cls, ego_path, front0 + gap + DIMENSIONS[cls][0] / 2, v_lead, v_lead if not waiting else limit)
+        if cause == "lead_brakes" and waiting:
+            lead.go_t = float(rng.uniform(0.5, 1.5)) * duration
+        elif cause == "lead_brakes":
+            lead.stop_t = float(rng.uniform(0.0, 0.2)) * duration
     elif cause == "blocked":
         cls = _pick(rng, {"car": 0.6, "truck": 0.3, "bus": 0.1})
-        add(cls, ego_path, front0 + arrive_dist + 10.0, 0.0, 0.0, "stopped")
+        add(cls, ego_path, front0 + arrive_dist + S0 + DIMENSIONS[cls][0] / 2, 0.0, 0.0, "stopped")
     elif cause == "pedestrian":
-        s_cross = front0 + arrive_dist + 8.0
+        # One to three pedestrians crossing in front of the ego, the first already on the road.
+        s_cross = front0 + arrive_dist + 3.0
         cx, cy, cyaw = ego_path.pose(s_cross)
         side = 1.0 if rng.random() < 0.5 else -1.0
         n = np.array([-math.sin(cyaw), math.cos(cyaw)]) * side
-        half = n_lanes * LANE_WIDTH + 3.0
-        p_start = np.array([cx, cy]) - n * (half + 2 * LANE_WIDTH) * 0.6
-        cross = Path.from_points([p_start + n * k for k in np.linspace(0, 2 * half + 4, 12)])
-        v_ped = float(rng.uniform(1.2, 1.6))
-        # Enter the ego lane about 1.5 s before the ego would reach the crossing.
-        d_to_lane = float(np.hypot(*(np.array([cx, cy]) - p_start))) - LANE_WIDTH
-        start_t = max(0.0, t_event - 1.5 - d_to_lane / v_ped)
-        add("pedestrian", cross, 0.0, 0.0, v_ped, "walk", start_t=start_t)
+        far = (2 * n_lanes + 1) * LANE_WIDTH + 6.0
+        v_ped = float(rng.uniform(1.1, 1.5))
+        for j in range(int(rng.integers(1, 4))):
+            start_off = 2.5 + float(rng.uniform(0.0, 1.0)) + 1.6 * j
+            p0 = np.array([cx, cy]) - n * start_off + np.array([math.cos(cyaw), math.sin(cyaw)]) * rng.uniform(-1, 1)
+            cross = Path.from_points([p0, p0 + n * (start_off + far)])
+            add("pedestrian", cross, 0.0, v_ped, v_ped * float(rng.uniform(0.9, 1.1)), "walk")
     # --- background traffic ----------------------------------------------------------------------------------------
     for lid, lane in m.lanes.items():
-        if lane.layer != "LANE":
+        if lane.layer != "LANE" or lid in no_spawn:
             continue
         if (cause.startswith("intersection") or cause == "red_light") and not _inbound_global(lane, m):
             continue  # spawn only on inbound lanes; they flow through the intersection
@@ -212,7 +229,10 @@ def generate_scene(knobs: Any, source: str, seed: int, index: int, name: str) ->
         path = m.route_path(route_l)
         while s < lane.path.length - 5:
             cls = _pick(rng, VEHICLE_MIX)
-            if lid == start and abs(s - s0) < 12.0 + v_init * 1.5:
+            at_junction = cause.startswith("intersection") or cause == "red_light"
+            if lid == start and (abs(s - s0) < 12.0 + v_init * 1.5 or (at_junction and s > s0)):
+                # Keep the ego's own lane clear right around it, and ahead of it at a junction, so that what
+                # the ego does there is caused by the light, the turn or the scene's cause, not by chance traffic.
                 s += mean_gap * 0.5
                 continue
             v = limit * float(rng.uniform(0.85, 1.05))

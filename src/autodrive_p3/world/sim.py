@@ -17,6 +17,7 @@ from autodrive_p3.world.scenario import EGO, Scene
 
 DT = 0.1
 KEYFRAME_EVERY = 5  # 2 Hz key frames on the 10 Hz simulation
+FAR_M = 130.0
 
 
 @dataclass
@@ -69,8 +70,11 @@ def simulate(scene: Scene, extra_s: float = 0.0) -> SimLog:
         kappa = float(np.interp(ego.s, ego.path.s, ego_curv))
         yaw_rate[k] = ego.v * kappa
         steer[k] = math.atan(wheel_base * kappa)
+        # Traffic far from the ego (beyond anything a camera or a metric case looks at) skips the interaction
+        # checks; it still follows its lane, curvature and lights.
+        far = np.hypot(*(world.poses[:, :2] - world.poses[0, :2]).T) > FAR_M
         accs = [
-            plan_accel(a, i, world, states, vcurves[i]) if a.behaviour == "drive" else 0.0
+            plan_accel(a, i, world, states, vcurves[i], not far[i]) if a.behaviour == "drive" else 0.0
             for i, a in enumerate(actors)
         ]
         for a, acc in zip(actors, accs, strict=True):
