@@ -64,6 +64,24 @@ def _pick(rng: np.random.Generator, mix: dict[str, float]) -> str:
     return keys[int(rng.choice(len(keys), p=p / p.sum()))]
 
 
+def intention_of(mix: dict[str, float], index: int) -> str:
+    """The intention of scene ``index``: a deterministic sequence whose running shares follow ``mix`` as closely
+    as possible (largest remainder), so even a handful of scenes covers every intention with weight.
+
+    >>> [intention_of({"left": 0.1, "right": 0.1, "stop": 0.4, "straight": 0.4}, i) for i in range(6)]
+    ['stop', 'straight', 'left', 'stop', 'straight', 'right']
+    """
+    keys = sorted(mix)
+    w = np.array([mix[k] for k in keys], dtype=float)
+    w = w / w.sum()
+    counts = np.zeros(len(keys))
+    pick = 0
+    for i in range(index + 1):
+        pick = int(np.argmax(w * (i + 1) - counts))
+        counts[pick] += 1
+    return keys[pick]
+
+
 def _dims(rng: np.random.Generator, cls: str) -> tuple[float, float, float]:
     length, width, height = DIMENSIONS[cls]
     f = rng.uniform(0.9, 1.1)
@@ -91,7 +109,7 @@ def generate_scene(knobs: Any, source: str, seed: int, index: int, name: str) ->
     """Draw scene ``index`` of ``source`` (nuscenes|navsim). ``knobs``: the source's world config section."""
     rng = np.random.default_rng([seed, 0 if source == "nuscenes" else 1, index])
     duration = knobs.keyframes * 0.5
-    intention = _pick(rng, dict(knobs.command_mix))
+    intention = intention_of(dict(knobs.command_mix), index)
     n_lanes = int(rng.integers(knobs.lanes_min, knobs.lanes_max + 1))
     limit = float(rng.uniform(*knobs.speed_limit))
     v_init = limit * float(rng.uniform(0.75, 1.0))
