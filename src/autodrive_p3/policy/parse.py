@@ -161,27 +161,12 @@ def _parse_text(text: str, n_waypoints: int | None) -> P3Answer | ParseFailure:
     raw = {tag: text[a:b] for tag, (a, b) in spans.items()}
     sections: dict[str, Any] = {}
     first_error: ParseFailure | None = None
-    for tag, convert in (
-        ("answer_perception", _perception),
-        ("answer_prediction", _prediction),
-        ("answer_planning", _planning),
-    ):
-        value = _json(raw[tag])
-        error = None
-        if isinstance(value, ParseFailure):
-            error = ParseFailure(value.reason, value.detail, tag)
-        else:
-            try:
-                value = convert(value)
-            except _SchemaError as e:
-                error = ParseFailure("bad_schema", str(e), tag)
-            else:
-                if tag == "answer_planning" and n_waypoints is not None and len(value) != n_waypoints:
-                    error = ParseFailure("waypoint_count", f"expected {n_waypoints} waypoints, got {len(value)}", tag)
-        if error is None:
+    for tag in ANSWER_TAGS:
+        value = parse_section(tag, raw[tag], n_waypoints)
+        if not isinstance(value, ParseFailure):
             sections[tag] = value
         elif first_error is None:
-            first_error = error
+            first_error = value
     if first_error is not None:
         return ParseFailure(first_error.reason, first_error.detail, first_error.tag, sections)
     return P3Answer(
@@ -192,6 +177,25 @@ def _parse_text(text: str, n_waypoints: int | None) -> P3Answer | ParseFailure:
         think_planning=raw["think_planning"].strip(),
         planning=sections["answer_planning"],
     )
+
+
+def parse_section(tag: str, body: str, n_waypoints: int | None = None) -> Any:
+    """The typed value of one answer section's text (between its tags), or a :class:`ParseFailure`.
+
+    >>> parse_section("answer_perception", '[{"bbox_2d": [0, 0, 4, 4], "label": "bus"}]')
+    (PerceivedObject(bbox_2d=(0.0, 0.0, 4.0, 4.0), label='bus'),)
+    """
+    convert = {"answer_perception": _perception, "answer_prediction": _prediction, "answer_planning": _planning}[tag]
+    value = _json(body)
+    if isinstance(value, ParseFailure):
+        return ParseFailure(value.reason, value.detail, tag)
+    try:
+        value = convert(value)
+    except _SchemaError as e:
+        return ParseFailure("bad_schema", str(e), tag)
+    if tag == "answer_planning" and n_waypoints is not None and len(value) != n_waypoints:
+        return ParseFailure("waypoint_count", f"expected {n_waypoints} waypoints, got {len(value)}", tag)
+    return value
 
 
 def _locate(text: str) -> tuple[dict[str, tuple[int, int]], ParseFailure | None]:
@@ -338,5 +342,6 @@ __all__ = [
     "PredictedObject",
     "completion_text",
     "parse",
+    "parse_section",
     "render",
 ]
