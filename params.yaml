@@ -25,3 +25,21 @@ rewards:               # P3-GRPO rewards (src/autodrive_p3/rewards); the evaluat
   iou_threshold: 0.5   # Hungarian-matched box pairs count as true positives at IoU >= this
   format_gate: true    # format reward 0 zeroes every other reward (as in the authors' release)
   pdms_version: v1     # v1 (PDMS, navsim v1.1) or v2 (EPDMS) for the NAVSIM planning term
+
+cot:                   # P3-CoT synthesis (stages/cot.py, src/autodrive_p3/data/cot)
+  teacher: template    # template (offline, from the labels) | openai (an OpenAI-compatible server, see infra/vllm)
+  sources: [nuscenes, navsim]
+  splits: [train]      # CoT is training data; evaluation reads samples.parquet
+  max_attempts: 3      # teacher calls per stage and sample before dropping it
+  iou_threshold: 0.5   # teacher answer boxes must match the labels one to one at this IoU
+  trajectory_tol_m: 0.1  # every teacher waypoint within this distance of the label (m)
+  openai:
+    base_url: http://127.0.0.1:8000/v1    # `vllm serve` of infra/vllm/teacher.yaml
+    model: Qwen/Qwen2.5-VL-72B-Instruct   # served model name (--served-model-name)
+    api_key_env: OPENAI_API_KEY           # env var with the key ("" for none); never logged
+    temperature: 0.7     # > 0 so a regeneration draws a different chain
+    max_tokens: 1536
+    timeout_s: 300
+    concurrency: 16      # requests in flight
+    max_retries: 4       # on 429 / 5xx / timeout / connection error
+    backoff_s: 2.0       # first backoff, doubles per retry

@@ -102,12 +102,57 @@ class RewardsConfig:
 
 
 @dataclass(frozen=True)
+class CotOpenAIConfig:
+    """The ``openai`` CoT teacher: an OpenAI-compatible chat-completions endpoint (e.g. ``vllm serve``)."""
+
+    base_url: str  # e.g. http://127.0.0.1:8000/v1
+    model: str  # the served model name
+    api_key_env: str  # name of the environment variable holding the key ("" = no key); the key is never logged
+    temperature: float
+    max_tokens: int
+    timeout_s: float
+    concurrency: int  # requests in flight
+    max_retries: int  # on 429 / 5xx / timeouts / connection errors
+    backoff_s: float  # first backoff; doubles per retry
+
+    def __post_init__(self) -> None:
+        if self.concurrency < 1:
+            raise ValueError(f"concurrency must be >= 1, got {self.concurrency}")
+        if self.max_retries < 0 or self.max_tokens < 1 or self.timeout_s <= 0 or self.backoff_s < 0:
+            raise ValueError("max_retries >= 0, max_tokens >= 1, timeout_s > 0 and backoff_s >= 0 are required")
+
+
+@dataclass(frozen=True)
+class CotConfig:
+    """The ``cot`` stage: which teacher, which samples, and the verification tolerances."""
+
+    teacher: Literal["template", "openai"]
+    sources: tuple[Literal["nuscenes", "navsim"], ...]
+    splits: tuple[Literal["train", "val", "test"], ...]
+    max_attempts: int  # teacher calls per stage and sample before the sample is dropped
+    iou_threshold: float  # answer boxes must match the labels one to one at IoU >= this
+    trajectory_tol_m: float  # every answer waypoint within this distance of the label
+    openai: CotOpenAIConfig
+
+    def __post_init__(self) -> None:
+        if self.max_attempts < 1:
+            raise ValueError(f"max_attempts must be >= 1, got {self.max_attempts}")
+        if not 0 < self.iou_threshold <= 1:
+            raise ValueError(f"iou_threshold must be in (0, 1], got {self.iou_threshold}")
+        if self.trajectory_tol_m < 0:
+            raise ValueError(f"trajectory_tol_m must be >= 0, got {self.trajectory_tol_m}")
+        if not self.sources or not self.splits:
+            raise ValueError("sources and splits must not be empty")
+
+
+@dataclass(frozen=True)
 class Params:
     """The whole of params.yaml."""
 
     common: CommonConfig
     tracking: TrackingConfig
     rewards: RewardsConfig
+    cot: CotConfig
     # Stage sections are added here as stages land; params.yaml and this class must agree key for key.
 
 
@@ -242,6 +287,8 @@ def flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 __all__ = [
     "CommonConfig",
     "ConfigError",
+    "CotConfig",
+    "CotOpenAIConfig",
     "Params",
     "RewardWeightsConfig",
     "RewardsConfig",
