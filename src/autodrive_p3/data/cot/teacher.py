@@ -77,7 +77,11 @@ def _rng(sample: Sample, stage: str, attempt: int) -> random.Random:
 
 
 def _f(v: float) -> str:
-    return f"{v:.2f}".rstrip("0").rstrip(".") if abs(v) < 1e6 else f"{v:.3g}"
+    """A number as the reasoning writes it: at most 2 decimals, no trailing zeros, no negative zero."""
+    if abs(v) >= 1e6:
+        return f"{v:.3g}"
+    text = f"{v:.2f}".rstrip("0").rstrip(".")
+    return "0" if text in ("-0", "") else text
 
 
 def _box(b: Sequence[float]) -> str:

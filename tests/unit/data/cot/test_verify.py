@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import re
 
 import pytest
 
@@ -107,11 +108,13 @@ def test_mentioned_classes_plurals():
 def test_template_teacher_passes_its_own_checks(source, n_objects):
     # the offline teacher's chains parse as six tags, agree with the labels and are grounded
     samples = [dataclasses.replace(make_sample(i, source, n_objects=n_objects), speed=0.5 * i) for i in range(5)]
+    samples[0] = dataclasses.replace(samples[0], history=[(-0.001, -2.0 * k) for k in range(4, 0, -1)])
     result = synthesize(samples, TemplateTeacher(), CotChecks())
     assert result.report["pass_rate"] == 1.0, result.dropped
     for s in result.kept:
         assert s.think_perception and s.think_prediction and s.think_planning
         assert "0.5 s" in s.think_planning  # numbers worked out per 0.5 s
+        assert not re.search(r"-0(?![.\d])", s.think_planning)  # no negative zeros in the arithmetic
     assert {s.sample_id for s in fast_view(result.kept)} == {s.sample_id for s in samples}
     assert all(not (f.think_perception or f.think_planning) for f in fast_view(result.kept))
 
