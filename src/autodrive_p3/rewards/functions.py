@@ -29,6 +29,8 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -220,6 +222,10 @@ class PdmsReward:
     Each trajectory is scored alone (EP is normalised by the best proposal in one call, so never batch a group).
     Non-NAVSIM samples get None (TRL: not applicable, left out of the weighted sum); a NAVSIM sample whose
     planning answer does not parse gets 0.0.
+
+    ``processes > 1`` scores the trajectories of a call in a persistent pool of that many worker processes
+    (started with "spawn", safe beside CUDA and threads; the cases and the scorer are sent once per worker, so
+    the scorer must be a module-level function). The pool is not pickled and ends with :meth:`close`.
     """
 
     def __init__(
@@ -229,14 +235,19 @@ class PdmsReward:
         version: str = "v1",
         human_penalty_filter: bool = False,
         format_gate: bool = True,
+        processes: int = 1,
     ) -> None:
         if version not in ("v1", "v2"):
             raise ValueError(f"version must be 'v1' or 'v2', got {version!r}")
+        if processes < 1:
+            raise ValueError(f"processes must be >= 1, got {processes}")
         self.cases = cases
         self.scorer = scorer
         self.version = version
         self.human_penalty_filter = human_penalty_filter
         self.format_gate = format_gate
+        self.processes = processes
+        self._pool: ProcessPoolExecutor | None = None
         self.__name__ = "pdms"
 
     def __call__(self, completions: Sequence[Any], **kwargs: Any) -> list[float | None]:
@@ -244,30 +255,66 @@ class PdmsReward:
         sources = _column(kwargs, "source", n, self.__name__)
         refs = _column(kwargs, "metric_ref", n, self.__name__)
         futures = kwargs.get("future")
-        scorer = self.scorer or _default_scorer
         out: list[float | None] = []
+        jobs: list[tuple[int, str, np.ndarray]] = []
         for i, c in enumerate(completions):
             if sources[i] != "navsim":
                 out.append(None)
                 continue
             plan = _section(c, "answer_planning", None if futures is None else len(futures[i]), self.format_gate)
+            out.append(0.0)
             if plan is None:
-                out.append(0.0)
                 continue
             if self.cases is None or refs[i] not in self.cases:
                 raise KeyError(f"reward 'pdms': no metric case for metric_ref {refs[i]!r} (build with cases=...)")
-            result = scorer(
-                self.cases[refs[i]],
-                answer_to_navsim_poses(plan),
-                version=self.version,
-                human_penalty_filter=self.human_penalty_filter,
+            jobs.append((i, refs[i], answer_to_navsim_poses(plan)))
+        args = (self.version, self.human_penalty_filter)
+        if self.processes > 1 and len(jobs) > 1:
+            if self._pool is None:
+                self._pool = ProcessPoolExecutor(
+                    self.processes, mp_context=get_context("spawn"), initializer=_pdms_worker_init,
+                    initargs=(self.cases, self.scorer),
+                )  # fmt: skip
+            chunk = max(1, len(jobs) // (4 * self.processes))
+            scores = self._pool.map(
+                _pdms_worker_score, [(ref, poses, *args) for _, ref, poses in jobs], chunksize=chunk
             )
-            out.append(float(result["score"]))
+        else:
+            scorer = self.scorer or _default_scorer
+            scores = (_pdms_one(scorer, self.cases[ref], poses, *args) for _, ref, poses in jobs)
+        for (i, _, _), value in zip(jobs, scores, strict=True):
+            out[i] = value
         return out
+
+    def close(self) -> None:
+        """Stop the worker processes (if any)."""
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {**self.__dict__, "_pool": None}
 
     def __repr__(self) -> str:
         n = "None" if self.cases is None else f"<{len(self.cases)} cases>"
         return f"PdmsReward(cases={n}, version={self.version!r}, human_penalty_filter={self.human_penalty_filter})"
+
+
+def _pdms_one(scorer: Callable[..., Mapping[str, float]], case: dict, poses: np.ndarray, version, hpf) -> float:
+    return float(scorer(case, poses, version=version, human_penalty_filter=hpf)["score"])
+
+
+_WORKER: dict[str, Any] = {}
+
+
+def _pdms_worker_init(cases: Mapping[str, dict], scorer: Callable[..., Mapping[str, float]] | None) -> None:
+    _WORKER["cases"] = cases
+    _WORKER["scorer"] = scorer or _default_scorer
+
+
+def _pdms_worker_score(job: tuple[str, np.ndarray, str, bool]) -> float:
+    ref, poses, version, hpf = job
+    return _pdms_one(_WORKER["scorer"], _WORKER["cases"][ref], poses, version, hpf)
 
 
 class TotalReward:

@@ -26,6 +26,8 @@ from autodrive_p3.rewards import (
     load_metric_cases,
 )
 
+from .scorers import lateral_scorer
+
 KEY_OBJECTS = [
     {"label": "car", "bbox_2d": [10.0, 20.0, 60.0, 80.0], "action": "stop", "distance": 12.0},
     {"label": "pedestrian", "bbox_2d": [200.0, 50.0, 220.0, 120.0], "action": "left", "distance": 8.0},
@@ -233,3 +235,16 @@ def test_load_metric_cases(tmp_path):
     path.write_text('{"token": "a"}\n{oops\n')
     with pytest.raises(ValueError, match="cases.jsonl:2"):
         load_metric_cases(path)
+
+
+def test_pdms_reward_in_worker_processes():
+    # processes > 1 gives the same scores as in-process scoring, in the completions' order
+    texts = [answer(planning=[[float(k), y] for _, y in NAVSIM_FUTURE]) for k in range(6)] + ["junk"]
+    cols = {"source": ["navsim"] * 7, "metric_ref": ["c1"] * 7, "future": [NAVSIM_FUTURE] * 7}
+    serial = PdmsReward({"c1": {"token": "c1"}}, lateral_scorer)(texts, **cols)
+    pooled = PdmsReward({"c1": {"token": "c1"}}, lateral_scorer, processes=2)
+    try:
+        assert pooled(texts, **cols) == serial == pytest.approx([1.0, 0.9, 0.8, 0.7, 0.6, 0.5, 0.0])
+        assert pickle.loads(pickle.dumps(pooled))._pool is None  # the pool never travels
+    finally:
+        pooled.close()
