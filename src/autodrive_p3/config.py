@@ -110,6 +110,63 @@ class ModelConfig:
             raise ValueError("base must be 'tiny' or the path of a local Qwen2.5-VL folder")
 
 
+GRPO_VARIANT_KEYS = ("weights", "trainer", "history", "video")
+REWARD_COMPONENTS = ("format", "perception", "prediction", "planning", "pdms")
+
+
+@dataclass(frozen=True)
+class GRPOConfig:
+    """P3-GRPO (stage ``grpo``). ``trainer`` is ``trl.GRPOConfig`` verbatim (TRL checks it when the stage builds it).
+
+    ``variants`` maps a variant name (the DVC ``grpo@<name>`` stage and ``models/grpo/<name>``) to overrides of the
+    default run: ``weights`` (reward component -> weight, over ``rewards.weights``), ``trainer`` (keys of
+    ``trl.GRPOConfig``, over ``trainer``), ``history`` (false: the prompt's history trajectory is empty) and
+    ``video`` (false: the last frame as one image instead of the clip).
+    """
+
+    sources: tuple[str, ...]  # benchmarks in the RL set (the SFT model's prompts), trained as one dataset
+    mode: Literal["fast", "detailed"]  # prompt mode; detailed reads cot.parquet, fast samples.parquet
+    max_train_samples: int  # per source; 0 = the whole train split
+    eval_samples: int  # per source, held-out (test split) prompts scored before and after; 0 = skip
+    collapse_kl: float  # a logged KL above this flags the run as collapsed (the no-KL study); never stops it
+    collapse_drop: float  # ... as does a reward falling this fraction below its best running mean
+    variant: str  # the variant `python -m stages.grpo` runs without an argument
+    variants: dict[str, Any]
+    trainer: dict[str, Any]
+
+    def __post_init__(self) -> None:
+        if not self.sources or any(s not in ("nuscenes", "navsim") for s in self.sources):
+            raise ValueError(f"sources must be a non-empty subset of [nuscenes, navsim], got {list(self.sources)}")
+        if min(self.max_train_samples, self.eval_samples) < 0:
+            raise ValueError("max_train_samples and eval_samples must be >= 0")
+        if not 0 < self.collapse_drop <= 1 or self.collapse_kl <= 0:
+            raise ValueError("collapse_drop must be in (0, 1] and collapse_kl > 0")
+        if self.variant not in self.variants:
+            raise ValueError(f"variant {self.variant!r} is not one of variants {sorted(self.variants)}")
+        for name, v in self.variants.items():
+            v = v or {}
+            if not isinstance(v, dict) or set(v) - set(GRPO_VARIANT_KEYS):
+                raise ValueError(f"variants.{name}: expected a mapping with keys from {GRPO_VARIANT_KEYS}, got {v!r}")
+            bad = set(v.get("weights") or {}) - set(REWARD_COMPONENTS)
+            if bad:
+                raise ValueError(f"variants.{name}.weights: unknown component {sorted(bad)[0]!r}")
+        for key in ("output_dir", "reward_weights", "report_to", "seed", "remove_unused_columns"):
+            if key in self.trainer:
+                raise ValueError(f"trainer.{key} is set by the stage; remove it from params")
+
+    def resolve(self, name: str) -> dict[str, Any]:
+        """The overrides of variant ``name`` with every key present: weights, trainer, history, video."""
+        if name not in self.variants:
+            raise ValueError(f"unknown grpo variant {name!r} (known: {', '.join(sorted(self.variants))})")
+        v = self.variants[name] or {}
+        return {
+            "weights": dict(v.get("weights") or {}),
+            "trainer": {**self.trainer, **(v.get("trainer") or {})},
+            "history": bool(v.get("history", True)),
+            "video": bool(v.get("video", True)),
+        }
+
+
 @dataclass(frozen=True)
 class Params:
     """The whole of params.yaml."""
@@ -117,6 +174,7 @@ class Params:
     common: CommonConfig
     tracking: TrackingConfig
     model: ModelConfig
+    grpo: GRPOConfig
     # Stage sections are added here as stages land; params.yaml and this class must agree key for key.
 
 
@@ -251,6 +309,7 @@ def flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 __all__ = [
     "CommonConfig",
     "ConfigError",
+    "GRPOConfig",
     "ModelConfig",
     "Params",
     "TinyModelConfig",

@@ -1,0 +1,1 @@
+"""Trainers built from params: TRL configs filled from params sections verbatim."""

@@ -1,0 +1,203 @@
+"""P3-GRPO trainer on the tiny Qwen2.5-VL: the clip reaches the loss, params reach TRL, 2 steps train."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+import torch
+from datasets import Dataset
+
+from autodrive_p3.config import load_params
+from autodrive_p3.policy.tiny import save_tiny
+from autodrive_p3.tracking import NullTracker
+from autodrive_p3.training.grpo import CollapseDetector, VideoGRPOTrainer, build_grpo_trainer, has_video_part
+from tests.factories import make_samples
+
+TEXTS = ["<answer_planning>[[0.1, 2.3], [0.2, 4.6]]</answer_planning> go straight, a car ahead"] * 20
+FAST = {"max_steps": 2, "max_completion_length": 6, "num_generations": 2, "per_device_train_batch_size": 4}
+
+
+# Simple rewards of TRL's signature, named like the P3 components (the real ones live in autodrive_p3.rewards).
+def format(completions, **kw):  # noqa: A001 - the component's name
+    return [float("<" in c[0]["content"]) for c in completions]
+
+
+def perception(completions, key_objects, **kw):
+    return [float(sum(map(ord, c[0]["content"])) % 7) for c in completions]
+
+
+def prediction(completions, **kw):
+    return [float(sum(map(ord, c[0]["content"])) % 2) for c in completions]
+
+
+def planning(completions, future, **kw):
+    return [1.0 / (1.0 + len(c[0]["content"])) for c in completions]
+
+
+REWARDS = [format, perception, prediction, planning]
+
+
+@pytest.fixture(scope="module")
+def tiny_dir(tmp_path_factory):
+    return save_tiny(tmp_path_factory.mktemp("sft"), TEXTS, load_params().model.tiny, seed=0)
+
+
+@pytest.fixture(scope="module")
+def rows(tmp_path_factory):
+    root = tmp_path_factory.mktemp("data")
+    out = []
+    for s in make_samples(root, "nuscenes", 2):
+        prompt = [{"role": "user", "content": [{"type": "video"}, {"type": "text", "text": f"Plan: {s.command}."}]}]
+        out.append({**s.to_row(), "prompt": prompt})
+    return root, out
+
+
+def params_with(**trainer):
+    p = load_params()
+    grpo = dataclasses.replace(p.grpo, trainer={**p.grpo.trainer, **FAST, **trainer})
+    return dataclasses.replace(p, grpo=grpo)
+
+
+def make_trainer(tiny_dir, rows, tmp_path, variant="p3", callbacks=(), **trainer):
+    root, data = rows
+    return build_grpo_trainer(
+        params_with(**trainer),
+        variant,
+        tiny_dir,
+        Dataset.from_list(data),
+        tmp_path / "out",
+        reward_funcs=REWARDS,
+        reward_weights=[1.0, 2.0, 2.0, 5.0],
+        frames_root=root,
+        callbacks=callbacks,
+    )
+
+
+def count_vision_calls(model, counts, key):
+    def hook(module, inputs, output):
+        counts[key + ("_grad" if torch.is_grad_enabled() else "_nograd")] += 1
+
+    return model.model.visual.register_forward_hook(hook)
+
+
+def test_rows_carry_a_video_part(rows):
+    assert has_video_part(Dataset.from_list(rows[1])[0]["prompt"])  # also after HF datasets adds every key
+
+
+def test_vision_tower_runs_with_gradients_in_a_training_step(tiny_dir, rows, tmp_path):
+    from collections import Counter
+
+    tr = make_trainer(tiny_dir, rows, tmp_path, max_steps=1)
+    vision_before = {n: p.detach().clone() for n, p in tr.model.named_parameters() if n.startswith("model.visual.")}
+    counts = Counter()
+    count_vision_calls(tr.model, counts, "policy")
+    count_vision_calls(tr.ref_model, counts, "ref")
+    tr.train()
+    assert counts["policy_grad"] >= 1  # the policy log-prob forward saw the clip, with gradients
+    assert counts["ref_nograd"] >= 1  # so did the reference (KL term)
+    after = dict(tr.model.named_parameters())
+    assert any(not torch.equal(p, after[n]) for n, p in vision_before.items())  # and the step updated it
+
+
+def test_clip_changes_the_policy_log_probs(tiny_dir, rows, tmp_path):
+    # Same tokens with and without the clip's pixels: log-probs differ only if the pixels reach the forward.
+    tr = make_trainer(tiny_dir, rows, tmp_path)
+    root, data = rows
+    inputs = [data[0]] * 2
+    tr.model.eval()
+    tr._clips = [(tuple(x["frames"]), tuple(x["image_size"])) for x in inputs]
+    ids, _, fields = tr._tokenize_prompts([x["prompt"] for x in inputs])
+    tr._clips = None
+    x = torch.tensor(ids)
+    mask = torch.ones_like(x)
+    with torch.no_grad():
+        tr._video = {k: fields[k] for k in ("pixel_values_videos", "video_grid_thw", "second_per_grid_ts")}
+        with_clip, _, _ = tr._get_per_token_logps_and_entropies(tr.model, x, mask, 4)
+        tr._video = {**tr._video, "pixel_values_videos": torch.zeros_like(tr._video["pixel_values_videos"])}
+        blank, _, _ = tr._get_per_token_logps_and_entropies(tr.model, x, mask, 4)
+    assert fields["video_grid_thw"].tolist() == [[3, 18, 32]] * 2  # 6 frames 448x252 unresized, 2 per group
+    assert fields["second_per_grid_ts"].tolist() == [1.0, 1.0]  # 2 frames / 2 fps
+    assert not torch.allclose(with_clip, blank)
+
+
+def test_two_steps_change_parameters_and_log_every_component(tiny_dir, rows, tmp_path):
+    from autodrive_p3.training.grpo import CurveCallback
+
+    tracker = NullTracker()
+    cb = CurveCallback(tracker, [f.__name__ for f in REWARDS], CollapseDetector(1.0, 0.5), log_checkpoints=True)
+    tr = make_trainer(tiny_dir, rows, tmp_path, callbacks=[cb])
+    before = {n: p.detach().clone() for n, p in tr.model.named_parameters()}
+    tr.train()
+    changed = [n for n, p in tr.model.named_parameters() if not torch.equal(before[n], p)]
+    assert changed
+    assert [r["step"] for r in cb.rows] == [1, 2]
+    for key in ("reward/total", "kl", "completion_length", "clip_ratio", "frac_zero_std_groups", "parse_failures"):
+        assert key in cb.rows[-1], key
+    for name in ("format", "perception", "prediction", "planning"):
+        assert f"reward/{name}" in cb.rows[-1], name
+    assert tracker.artifacts  # checkpoints (save_steps 1) went to the tracker
+
+
+def test_weights_and_group_size_reach_trl(tiny_dir, rows, tmp_path):
+    tr = make_trainer(tiny_dir, rows, tmp_path, variant="w1117", num_generations=4)
+    assert tr.reward_weights.tolist() == [1.0, 1.0, 1.0, 7.0]
+    assert tr.num_generations == 4 and tr.args.num_generations == 4
+    tr = make_trainer(tiny_dir, rows, tmp_path, variant="planning_only")
+    assert tr.reward_weights.tolist() == [1.0, 0.0, 0.0, 5.0]
+    assert isinstance(tr, VideoGRPOTrainer) and tr.beta == 0.01
+
+
+def test_no_kl_builds_no_reference_model(tiny_dir, rows, tmp_path):
+    tr = make_trainer(tiny_dir, rows, tmp_path, variant="no_kl")
+    assert tr.beta == 0.0 and tr.ref_model is None
+
+
+def test_video_pad_is_never_sampled(tiny_dir, rows, tmp_path):
+    tr = make_trainer(tiny_dir, rows, tmp_path)
+    assert tr.model.config.video_token_id in tr.generation_config.suppress_tokens
+
+
+def test_plain_trl_drops_the_video_from_the_loss(tiny_dir, rows, tmp_path):
+    # Why the subclass exists (TRL 1.20.0): a native video part reaches generate() but no log-prob forward.
+    # If this starts failing, TRL carries videos itself: VideoGRPOTrainer can then shrink.
+    from collections import Counter
+
+    import trl
+
+    from autodrive_p3.policy.model import load_policy
+
+    root, data = rows
+    native = [
+        {
+            "prompt": [
+                {
+                    "role": "user",
+                    "content": [
+                        {"type": "video", "video": [str(root / f) for f in x["frames"]]},
+                        {"type": "text", "text": "Plan."},
+                    ],
+                }
+            ]
+        }
+        for x in data
+    ]
+    model, processor = load_policy(tiny_dir)
+    args = params_with(max_steps=1)
+    tr = trl.GRPOTrainer(
+        model=model,
+        processing_class=processor,
+        reward_funcs=[perception],
+        args=trl.GRPOConfig(
+            output_dir=str(tmp_path / "plain"),
+            report_to=[],
+            save_strategy="no",
+            **{k: v for k, v in args.grpo.trainer.items() if k not in ("save_strategy",)},
+        ),
+        train_dataset=Dataset.from_list([{**n, "key_objects": [[]]} for n in native]),
+    )
+    counts = Counter()
+    count_vision_calls(tr.model, counts, "policy")
+    tr.train()
+    assert counts["policy_nograd"] >= 1  # generation saw the clip
+    assert counts["policy_grad"] == 0  # the loss did not
