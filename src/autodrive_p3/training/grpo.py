@@ -186,7 +186,7 @@ class VideoGRPOTrainer(trl.GRPOTrainer):
         }
         return prompt_ids, None, fields
 
-    # -- every log-prob forward (old policy, reference, policy with gradients) sees the clip ---------------------------
+    # -- every log-prob forward (old policy, reference, policy with gradients) sees the clip --------------------------
     def _compute_loss(self, model, inputs):
         if "pixel_values_videos" not in inputs:
             return super()._compute_loss(model, inputs)
@@ -418,3 +418,28 @@ def build_grpo_trainer(
         callbacks=list(callbacks),
         frames_root=frames_root,
     )
+
+
+def grpo_rows(
+    samples: Sequence[Any], mode: str, history: bool = True, video: bool = True, root: str | Path = "."
+) -> list[dict[str, Any]]:
+    """GRPO dataset rows: the Sample columns (the rewards read them) plus ``prompt`` (``data.prompts``' messages).
+
+    ``history=False`` empties the prompt's history trajectory (the no-history ablation); ``video=False`` swaps the
+    clip for its last frame as one image (the image-only ablation): an ``{"type": "image"}`` part and an ``image``
+    column, which TRL's own image path carries.
+    """
+    from autodrive_p3.data.prompts import messages
+
+    rows = []
+    for s in samples:
+        shown = s if history else dataclasses.replace(s, history=())
+        prompt = messages(shown, mode)
+        row = {**s.to_row(), "prompt": prompt}
+        if not video:
+            for m in prompt:
+                if isinstance(m["content"], list):
+                    m["content"] = [{"type": "image"} if p.get("type") == "video" else p for p in m["content"]]
+            row["image"] = load_clip(s.frames[-1:], s.image_size, Path(root))[0]
+        rows.append(row)
+    return rows

@@ -1,0 +1,157 @@
+"""grpo: P3-GRPO from the SFT model (TRL GRPOTrainer with the video clip in the loss), one variant per run.
+
+The variant (``grpo.variants``: P3-GRPO ``p3`` and the paper's ablations) overrides reward weights, TRL settings
+(``grpo.trainer`` -> ``trl.GRPOConfig``) or the prompt (no history, image only). Rewards are
+``autodrive_p3.rewards`` with ``params.rewards`` weights; NAVSIM rows add the PDMS term against their metric
+case. The held-out reward (test split, ``grpo.eval_samples`` prompts per source, same rewards and group size) is
+measured before and after. A collapse (KL or reward, ``grpo.collapse_*``) is flagged and logged, never fatal.
+Checkpoints every ``save_steps`` go to ``models/grpo-checkpoints/<variant>`` (kept by DVC, logged to MLflow); a
+rerun resumes from the last one.
+
+Reads:  ${common.models_dir}/sft, ${common.data_dir}/p3/<source>/samples.parquet (cot.parquet in detailed mode),
+        ${common.data_dir}/world/navsim/metric_cases/*.jsonl (NAVSIM only)
+Writes: ${common.models_dir}/grpo/<variant>/, ${common.models_dir}/grpo-checkpoints/<variant>/,
+        reports/grpo/<variant>/{metrics.json,curve.csv}; MLflow run grpo-<variant> (curves, checkpoints, model)
+Run:    python -m stages.grpo [variant]          (default: grpo.variant; CPU, HF rollouts)
+        dvc repro grpo                           (the default variant)
+        dvc repro ablations/dvc.yaml:grpo@no_kl  (one ablation; docs/grpo.md lists them all)
+        accelerate launch --config_file infra/accelerate/zero2.yaml -m stages.grpo p3   (paper scale)
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import json
+import os
+import shutil
+import sys
+import time
+from pathlib import Path
+
+from datasets import Dataset
+from transformers.trainer_utils import get_last_checkpoint
+
+from autodrive_p3.config import Params, load_params, to_dict
+from autodrive_p3.tracking import NullTracker, start_run
+from autodrive_p3.training.grpo import CollapseDetector, CurveCallback, build_grpo_trainer, grpo_rows, params_rewards
+
+
+def _samples(params: Params, split: str, limit: int) -> list:
+    from autodrive_p3.data.sources import read_split
+
+    cfg = params.grpo
+    return [s for src in cfg.sources for s in read_split(params.common.data_dir, src, split, cfg.mode, limit)]
+
+
+def _metric_cases(params: Params) -> dict[str, dict] | None:
+    if "navsim" not in params.grpo.sources:
+        return None
+    from autodrive_p3.rewards import load_metric_cases
+
+    folder = Path(params.common.data_dir) / "world" / "navsim" / "metric_cases"
+    files = sorted(folder.glob("*.jsonl"))
+    if not files:
+        raise FileNotFoundError(f"{folder}: no metric cases (*.jsonl) for the NAVSIM PDMS reward")
+    return {k: v for f in files for k, v in load_metric_cases(f).items()}
+
+
+def _held_out(trainer, prefix: str) -> dict[str, float]:
+    if trainer.eval_dataset is None:
+        return {}
+    logs = trainer.evaluate()
+    out = {f"{prefix}/reward": logs["eval_reward"]}
+    out.update(
+        {
+            f"{prefix}/{k.split('/')[1]}": v
+            for k, v in logs.items()
+            if k.startswith("eval_rewards/") and k.endswith("/mean")
+        }
+    )
+    return out
+
+
+def metrics_step(checkpoint: str) -> int:
+    return int(checkpoint.rsplit("-", 1)[1])
+
+
+def main(params: Params, variant: str | None = None) -> dict[str, float]:
+    cfg, common = params.grpo, params.common
+    variant = variant or cfg.variant
+    v = cfg.resolve(variant)  # raises on an unknown variant
+    t0 = time.perf_counter()
+    models, report = Path(common.models_dir), Path(common.reports_dir) / "grpo" / variant
+    sft, out, ckpt = models / "sft", models / "grpo" / variant, models / "grpo-checkpoints" / variant
+    train = grpo_rows(_samples(params, "train", cfg.max_train_samples), cfg.mode, v["history"], v["video"])
+    held = (
+        grpo_rows(_samples(params, "test", cfg.eval_samples), cfg.mode, v["history"], v["video"])
+        if cfg.eval_samples
+        else []
+    )
+    if not train:
+        raise ValueError(f"no train samples for {list(cfg.sources)} in {common.data_dir}/p3 ({cfg.mode} mode)")
+    funcs, weights = params_rewards(params, _metric_cases(params))
+    main_process = int(os.environ.get("RANK", "0")) == 0
+    logged = {"grpo": to_dict(cfg), "variant": variant, "resolved": v, "rewards": to_dict(params.rewards)}
+    run = (
+        start_run(params.tracking, f"grpo-{variant}", logged)
+        if main_process
+        else contextlib.nullcontext(NullTracker())
+    )
+    with run as tracker:
+        detector = CollapseDetector(cfg.collapse_kl, cfg.collapse_drop)
+        curves = CurveCallback(tracker, [f.__name__ for f in funcs], detector, log_checkpoints=main_process)
+        trainer = build_grpo_trainer(
+            params,
+            variant,
+            sft,
+            Dataset.from_list(train),
+            ckpt,
+            funcs,
+            weights,
+            eval_dataset=Dataset.from_list(held) if held else None,
+            callbacks=[curves],
+        )
+        resume = get_last_checkpoint(str(ckpt)) if ckpt.is_dir() else None
+        before = {} if resume else _held_out(trainer, "before")
+        result = trainer.train(resume_from_checkpoint=resume)
+        after = _held_out(trainer, "after")
+        rows = curves.rows
+        if resume and (report / "curve.csv").is_file():  # keep the curve of the steps before the resume point
+            with (report / "curve.csv").open() as f:
+                done = [{k: float(x) for k, x in r.items() if x != ""} for r in csv.DictReader(f)]
+            rows = [r for r in done if r["step"] <= metrics_step(resume)] + rows
+        metrics = {
+            "train_loss": float(result.training_loss),
+            "steps": float(trainer.state.global_step),
+            "resumed_from_step": float(metrics_step(resume)) if resume else 0.0,
+            "samples": float(len(train)),
+            "reference_model": float(trainer.ref_model is not None),
+            "collapsed": float(detector.step is not None),
+            "collapse_step": float(-1 if detector.step is None else detector.step),
+            **{f"last/{k}": val for k, val in (rows[-1] if rows else {}).items() if k != "step"},
+            **before,
+            **after,
+            "seconds": time.perf_counter() - t0,
+        }
+        if main_process:
+            tmp = out.with_name(out.name + ".tmp")
+            shutil.rmtree(tmp, ignore_errors=True)
+            trainer.save_model(str(tmp))
+            trainer.processing_class.save_pretrained(tmp)
+            shutil.rmtree(out, ignore_errors=True)
+            tmp.rename(out)  # the folder appears whole or not at all
+            report.mkdir(parents=True, exist_ok=True)
+            keys = sorted({k for r in rows for k in r} - {"step"})
+            with (report / "curve.csv").open("w", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=["step", *keys])
+                w.writeheader()
+                w.writerows(rows)
+            tracker.log_metrics({f"final/{k}": val for k, val in metrics.items()})
+            tracker.log_artifact(out, "model")
+            (report / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
+    return metrics
+
+
+if __name__ == "__main__":
+    main(load_params(), *sys.argv[1:2])

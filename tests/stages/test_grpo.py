@@ -1,0 +1,60 @@
+"""stages/grpo.py on tiny data: trains, writes model / metrics / curve, resumes, runs the no-KL variant."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+
+import pytest
+
+pytest.importorskip("autodrive_p3.data.prompts", reason="needs P3-06's data/prompts.py (merged separately)")
+pytest.importorskip("autodrive_p3.rewards", reason="needs P3-05's rewards (merged separately)")
+
+from autodrive_p3.config import load_params  # noqa: E402
+from autodrive_p3.data.store import write_samples  # noqa: E402
+from autodrive_p3.policy.tiny import save_tiny  # noqa: E402
+from tests.factories import make_samples  # noqa: E402
+
+FAST = {"max_steps": 2, "max_completion_length": 8, "num_generations": 2, "per_device_train_batch_size": 4}
+
+
+@pytest.fixture
+def workdir(tmp_path, monkeypatch, repo_root):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path}/mlflow.db")
+    samples = make_samples(tmp_path, "nuscenes", 2) + make_samples(tmp_path, "nuscenes", 2, split="test")
+    write_samples(samples, tmp_path / "data/p3/nuscenes/samples.parquet")
+    p = load_params(repo_root / "params.yaml")
+    texts = [s.command for s in samples] * 5
+    save_tiny(tmp_path / "models/sft", texts, p.model.tiny, seed=0)
+    grpo = dataclasses.replace(p.grpo, sources=("nuscenes",), trainer={**p.grpo.trainer, **FAST}, eval_samples=1)
+    return tmp_path, dataclasses.replace(p, grpo=grpo)
+
+
+def test_grpo_stage_trains_writes_and_resumes(workdir):
+    from stages.grpo import main
+
+    root, params = workdir
+    m = main(params)
+    assert m["steps"] == 2 and m["reference_model"] == 1.0
+    assert "before/reward" in m and "after/planning" in m  # held-out reward before and after
+    assert (root / "models/grpo/p3/model.safetensors").is_file()
+    report = root / "reports/grpo/p3"
+    assert json.loads((report / "metrics.json").read_text())["steps"] == 2
+    rows = list(csv.DictReader((report / "curve.csv").open()))
+    assert [r["step"] for r in rows] == ["1", "2"]
+    for key in ("reward/format", "reward/perception", "reward/prediction", "reward/planning", "kl", "parse_failures"):
+        assert key in rows[0], key
+    again = main(params)  # a rerun resumes from the last checkpoint: no new step
+    assert again["resumed_from_step"] == 2.0
+    assert len(list(csv.DictReader((report / "curve.csv").open()))) == 2
+
+
+def test_no_kl_variant_runs_without_a_reference(workdir):
+    from stages.grpo import main
+
+    root, params = workdir
+    m = main(params, "no_kl")
+    assert m["reference_model"] == 0.0 and m["collapse_step"] >= -1
+    assert (root / "reports/grpo/no_kl/metrics.json").is_file()
