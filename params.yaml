@@ -37,7 +37,8 @@ grpo:
   eval_samples: 2         # per source, test-split prompts whose reward is measured before and after GRPO; 0 = skip
   collapse_kl: 1.0        # a logged KL above this flags the run as collapsed (no-KL study); the run goes on
   collapse_drop: 0.5      # ... as does a 3-step running-mean reward 50 % below its best
-  variant: p3             # what `python -m stages.grpo` runs without an argument
+  variant: p3             # what `python -m stages.grpo` and the DVC stage `grpo` (in `dvc repro`) run
+  ablations: [planning_only, no_kl, w1117, group4, no_history, image_only]  # ablations/dvc.yaml, on demand
   variants:               # paper ablations: DVC stages grpo@<name>, folders models/grpo/<name>
     p3: {}                # P3-GRPO: rewards.weights (1:2:2:5), trainer below
     planning_only:        # SFT + only-planning GRPO (perception and prediction weights 0)

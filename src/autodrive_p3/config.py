@@ -130,7 +130,8 @@ class GRPOConfig:
     eval_samples: int  # per source, held-out (test split) prompts scored before and after; 0 = skip
     collapse_kl: float  # a logged KL above this flags the run as collapsed (the no-KL study); never stops it
     collapse_drop: float  # ... as does a reward falling this fraction below its best running mean
-    variant: str  # the variant `python -m stages.grpo` runs without an argument
+    variant: str  # the variant `python -m stages.grpo` (and the DVC stage `grpo`) runs
+    ablations: tuple[str, ...]  # the variants of ablations/dvc.yaml (on demand: grpo@<name>)
     variants: dict[str, Any]
     trainer: dict[str, Any]
 
@@ -143,6 +144,8 @@ class GRPOConfig:
             raise ValueError("collapse_drop must be in (0, 1] and collapse_kl > 0")
         if self.variant not in self.variants:
             raise ValueError(f"variant {self.variant!r} is not one of variants {sorted(self.variants)}")
+        if set(self.ablations) - set(self.variants) or self.variant in self.ablations:
+            raise ValueError(f"ablations must name variants other than {self.variant!r}, got {list(self.ablations)}")
         for name, v in self.variants.items():
             v = v or {}
             if not isinstance(v, dict) or set(v) - set(GRPO_VARIANT_KEYS):

@@ -1,0 +1,35 @@
+# The paper's GRPO ablations, on demand (a plain `dvc repro` runs only the root dvc.yaml, i.e. the default
+# variant). One variant:  dvc repro ablations/dvc.yaml:grpo@no_kl    All:  dvc repro ablations/dvc.yaml
+# Variants are defined in params.yaml (grpo.variants, run list grpo.ablations); see docs/grpo.md.
+vars:
+  - ../params.yaml
+stages:
+  grpo:
+    foreach: ${grpo.ablations}
+    do:
+      wdir: ..
+      cmd: python -m stages.grpo ${item}
+      deps:
+        - stages/grpo.py
+        - src/autodrive_p3/training/grpo.py
+        - src/autodrive_p3/rewards
+        - src/autodrive_p3/policy
+        - src/autodrive_p3/data/prompts.py
+        - ${common.models_dir}/sft
+        - ${common.data_dir}/p3/nuscenes/samples.parquet
+      params:
+        - common.seed
+        - grpo
+      outs:
+        - ${common.models_dir}/grpo/${item}
+        - ${common.models_dir}/grpo-checkpoints/${item}:
+            persist: true
+            cache: false
+      metrics:
+        - ${common.reports_dir}/grpo/${item}/metrics.json:
+            cache: false
+      plots:
+        - ${common.reports_dir}/grpo/${item}/curve.csv:
+            x: step
+            y: reward/total
+            cache: false
