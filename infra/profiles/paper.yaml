@@ -3,3 +3,21 @@
 # Keys are added here as the stages that own them land; every key must exist in params.yaml.
 common:
   seed: 0
+grpo:
+  sources: [nuscenes]     # one model per benchmark (paper); NAVSIM: [navsim] (adds the PDMS term) and 10 epochs
+  max_train_samples: 0
+  eval_samples: 64
+  trainer:                # paper Table "Experimental setup", P3-GRPO: AdamW, lr 1e-6, group 8, KL 0.01, batch 256
+    learning_rate: 1.0e-6
+    beta: 0.01
+    num_generations: 8
+    per_device_train_batch_size: 8  # 1 prompt x group 8 per GPU
+    gradient_accumulation_steps: 4  # x 8 GPUs = 256 completions (32 prompts x 8) per optimizer step
+    num_train_epochs: 5   # nuScenes 5, NAVSIM 10
+    max_steps: -1
+    max_completion_length: 1024  # fast mode; detailed P3-CoT: 2048
+    bf16: true
+    activation_checkpointing: true
+    dataloader_pin_memory: true
+    save_steps: 50
+    use_vllm: false       # video prompts: HF rollouts (TRL's vLLM client carries images only, docs/grpo.md)

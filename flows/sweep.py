@@ -1,0 +1,77 @@
+"""Prefect flow: the GRPO reward-weight and KL sweeps, every point a DVC experiment, all in one MLflow experiment.
+
+Each point is ``dvc exp run -S ...`` of the default pipeline (so ``grpo``, the default variant, reruns with the
+point's weights or beta; upstream stages stay cached) with ``tracking.experiment`` set to one sweep experiment,
+so the MLflow UI compares every point's curves side by side and ``dvc exp show`` lists them as experiments.
+
+Run::
+
+    python -m flows.sweep                                  # the paper's weights 1:2:2:5, 1:1:1:7 + the KL sweep
+    python -m flows.sweep --dry-run                        # print the dvc commands only
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+from prefect import flow, get_run_logger, task
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+# format : perception : prediction : planning. Paper 1:2:2:5 and its 1:1:1:7 ablation; the authors' later release
+# 0.1:0.1:0.1:0.7. KL: the paper's 0.01, none (collapse study), the release's 1e-3, a stronger 0.04.
+WEIGHTS = ((1.0, 2.0, 2.0, 5.0), (1.0, 1.0, 1.0, 7.0), (0.1, 0.1, 0.1, 0.7))
+BETAS = (0.0, 0.001, 0.01, 0.04)
+COMPONENTS = ("format", "perception", "prediction", "planning")
+
+
+def sweep_points(weights=WEIGHTS, betas=BETAS, experiment: str = "autodrive-p3-grpo-sweep") -> list[list[str]]:
+    """``dvc exp run`` argument lists: one per weight set (beta from params), one per beta (weights from params).
+
+    >>> pts = sweep_points(weights=[(1, 1, 1, 7)], betas=[0.0])
+    >>> pts[0][:4]
+    ['exp', 'run', '-n', 'grpo-w1-1-1-7']
+    >>> pts[1][-1]
+    'grpo.trainer.beta=0.0'
+    """
+    out = []
+    for w in weights:
+        name = "grpo-w" + "-".join(f"{x:g}" for x in w)
+        sets = [f"rewards.weights.{c}={x}" for c, x in zip(COMPONENTS, w, strict=True)]
+        out.append(["exp", "run", "-n", name, "-S", f"tracking.experiment={experiment}", *_flags(sets)])
+    for b in betas:
+        sets = [f"grpo.trainer.beta={float(b)}"]
+        out.append(["exp", "run", "-n", f"grpo-beta{b:g}", "-S", f"tracking.experiment={experiment}", *_flags(sets)])
+    return out
+
+
+def _flags(sets: list[str]) -> list[str]:
+    return [x for s in sets for x in ("-S", s)]
+
+
+@task(retries=1, retry_delay_seconds=10, task_run_name="dvc-{args[3]}")
+def run_point(args: list[str], root: Path = REPO_ROOT) -> str:
+    logger = get_run_logger()
+    cmd = [sys.executable, "-m", "dvc", *args]
+    logger.info("running %s", " ".join(cmd))
+    proc = subprocess.run(cmd, cwd=root, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed ({proc.returncode}):\n{proc.stderr[-4000:]}")
+    return args[3]
+
+
+@flow(name="autodrive-p3-grpo-sweep", log_prints=True)
+def sweep(dry_run: bool = False, experiment: str = "autodrive-p3-grpo-sweep") -> list[str]:
+    """Run every sweep point one after another (one GPU job at a time); returns the experiment names."""
+    points = sweep_points(experiment=experiment)
+    if dry_run:
+        for p in points:
+            print("dvc", " ".join(p))
+        return [p[3] for p in points]
+    return [run_point(p) for p in points]
+
+
+if __name__ == "__main__":
+    sweep(dry_run="--dry-run" in sys.argv[1:])
