@@ -48,7 +48,8 @@ def rows(tmp_path_factory):
     root = tmp_path_factory.mktemp("data")
     out = []
     for s in make_samples(root, "nuscenes", 2):
-        prompt = [{"role": "user", "content": [{"type": "video"}, {"type": "text", "text": f"Plan: {s.command}."}]}]
+        text = f"Plan {s.sample_id}: {s.command}."
+        prompt = [{"role": "user", "content": [{"type": "video"}, {"type": "text", "text": text}]}]
         out.append({**s.to_row(), "prompt": prompt})
     return root, out
 
@@ -118,6 +119,8 @@ def test_clip_changes_the_policy_log_probs(tiny_dir, rows, tmp_path):
         blank, _, _ = tr._get_per_token_logps_and_entropies(tr.model, x, mask, 4)
     assert fields["video_grid_thw"].tolist() == [[3, 18, 32]] * 2  # 6 frames 448x252 unresized, 2 per group
     assert fields["second_per_grid_ts"].tolist() == [1.0, 1.0]  # 2 frames / 2 fps
+    # the forwards' M-RoPE token types (rebuilt from the ids) are the processor's
+    assert fields["mm_token_type_ids"][0] == [2 if t == tr._video_token_id else 0 for t in ids[0]]
     assert not torch.allclose(with_clip, blank)
 
 
@@ -201,3 +204,41 @@ def test_plain_trl_drops_the_video_from_the_loss(tiny_dir, rows, tmp_path):
     tr.train()
     assert counts["policy_nograd"] >= 1  # generation saw the clip
     assert counts["policy_grad"] == 0  # the loss did not
+
+
+def test_buffered_batches_keep_each_clip_with_its_row(tiny_dir, rows, tmp_path):
+    # Generation batch of 4 rows split over 2 accumulation steps, reused for 2 iterations (old log-probs computed):
+    # after TRL's shuffle and split, every row's pixels must still be its own sample's clip.
+    root, data = rows
+    tr = make_trainer(
+        tiny_dir,
+        rows,
+        tmp_path,
+        max_steps=2,
+        per_device_train_batch_size=2,
+        gradient_accumulation_steps=2,
+        num_iterations=2,
+    )
+    seen = []
+    compute = tr._compute_loss
+
+    def spy(model, inputs):
+        seen.append(inputs)
+        return compute(model, inputs)
+
+    tr._compute_loss = spy
+    tr.train()
+    assert len(seen) == 4 and all("old_per_token_logps" in b for b in seen)
+    by_id = {}
+    for x in data:
+        tr._clips = [(tuple(x["frames"]), tuple(x["image_size"]))]
+        by_id[x["sample_id"]] = tr._tokenize_prompts([x["prompt"]])[2]["pixel_values_videos"]
+    tr._clips = tr._video = None
+    tok = tr.processing_class.tokenizer
+    for batch in seen:
+        for ids, mask, pixels in zip(
+            batch["prompt_ids"], batch["prompt_mask"], batch["pixel_values_videos"], strict=True
+        ):
+            text = tok.decode(ids[mask.bool()])
+            (sid,) = [k for k in by_id if k in text]
+            assert torch.equal(pixels, by_id[sid]), sid
