@@ -14,6 +14,86 @@ tracking:
   experiment: autodrive-p3
   registered_model: autodrive-p3   # model registry name used by checkpoint promotion
 
+rewards:               # P3-GRPO rewards (src/autodrive_p3/rewards); the evaluation reuses the same scores
+  weights:             # paper: format:perception:prediction:planning = 1:2:2:5
+    format: 1.0
+    perception: 2.0
+    prediction: 2.0
+    planning: 5.0
+    pdms: 5.0          # NAVSIM only: PDM score added to the planning term (AutoVLA), same weight as planning
+  l2_max: 5.0          # m; planning reward 2/(1+exp(clip(L2, 0, l2_max))); floor 0.013 at 5 m (paper gives no value)
+  iou_threshold: 0.5   # Hungarian-matched box pairs count as true positives at IoU >= this
+  format_gate: true    # format reward 0 zeroes every other reward (as in the authors' release)
+  pdms_version: v1     # v1 (PDMS, navsim v1.1) or v2 (EPDMS) for the NAVSIM planning term
+
+world:
+  scale: default          # default: the sizes below; paper: 850 nuScenes scenes x 40 key frames, 1382 NAVSIM logs x 97
+  version: v1.0-p3synth   # nuScenes version folder under data/world/nuscenes
+  supersample: 1          # anti-aliasing: render at N x resolution and downscale (1 = off)
+  jpeg_quality: 90
+  workers: 1              # processes building scenes in parallel (output is identical for any value)
+  nuscenes:
+    scenes: 8             # scene names come from the devkit's train / val lists (val = our test split)
+    keyframes: 20         # 2 Hz key frames per scene (real nuScenes: ~40)
+    width: 448            # CAM_FRONT size; intrinsics keep the real camera's field of view
+    height: 252
+    lanes_min: 1          # lanes per direction
+    lanes_max: 2
+    speed_limit: [8.0, 14.0]  # m/s
+    traffic_density: 1.0  # moving vehicles per 100 m of lane
+    parked_density: 3.0   # parked cars per 100 m of shoulder
+    pedestrian_density: 2.0  # pedestrians per 100 m of sidewalk
+    cyclist_rate: 0.15    # probability of a cyclist / motorcyclist ahead in the ego lane
+    command_mix: {left: 0.08, right: 0.08, stop: 0.3, straight: 0.54}  # ego intention per scene (tuned to the appendix)
+    test_fraction: 0.25   # share of scenes in the devkit val split
+  navsim:
+    scenes: 4             # logs; each frame with 3 s of history and 5 s of future is a scene token (metric case)
+    keyframes: 20         # 2 Hz frames per log
+    width: 480            # per camera: 1/4 of nuPlan's 1920x1080 (crop fractions stay the real ones)
+    height: 270
+    lanes_min: 2
+    lanes_max: 3
+    speed_limit: [10.0, 15.0]
+    traffic_density: 2.0
+    parked_density: 3.0
+    pedestrian_density: 2.5
+    cyclist_rate: 0.2
+    command_mix: {left: 0.2, right: 0.12, stop: 0.06, straight: 0.62}
+    test_fraction: 0.25   # share of logs under navsim_logs/test (the rest: trainval)
+
+build_data:
+  nuscenes_version: v1.0-p3synth  # version folder under data/world/nuscenes (real data: v1.0-trainval)
+  nuscenes_splits:                # P3 split -> nuscenes-devkit split (create_splits_scenes) or "all"
+    train: train                  # the paper trains on nuScenes train ...
+    test: val                     # ... and tests on nuScenes val
+  navsim_splits:                  # P3 split -> data/world/navsim/navsim_logs/<folder>
+    train: trainval
+    test: test
+  navsim_frame_interval: 1        # every n-th eligible NAVSIM frame is a sample (navtest uses 1)
+  large_vehicle_length_m: 6.5     # NAVSIM has one "vehicle" class: longer boxes are labelled truck
+  jpeg_quality: 90                # stored 448x252 / 672x168 model-input frames
+  command:
+    lateral_m: 2.0                # |x| at 3 s >= this: right (x > 0) / left (x < 0), as ST-P3
+    stop_distance_m: 1.0          # ego moves less than this in 3 s: stop
+  keyobjects:
+    max_distance_m: 40.0          # farther objects are never key
+    min_visibility: 2             # nuScenes visibility level 1..4 (1 = 0-40 % visible) kept from here up
+    min_box_px: 4.0               # both sides of the clipped 2D box (stored-frame pixels)
+    corridor_half_width_m: 2.5    # key if within this of the ego's own future path ...
+    corridor_ahead_m: 10.0        # ... extended this far beyond its last point
+    approach_gap_m: 4.0           # key if it comes this close to the ego within the horizon
+    vru_distance_m: 15.0          # pedestrians, bicycles, motorcycles closer than this are key
+    max_objects: 6                # at most this many per frame, nearest first
+  action:
+    stop_distance_m: 1.0          # an object moving less than this in 3 s stops
+    turn_yaw_rad: 0.35            # heading change (~20 deg) beyond which it turns left/right
+    lateral_m: 2.0                # lateral offset at 3 s (its own frame) beyond which it turns
+
+dataset_report:
+  paper_column: auto  # auto: show the paper's appendix numbers only for real nuScenes / NAVSIM data
+  near_m: 10.0        # NAVSIM key-object position bins: Near <= near_m < Middle <= middle_m < Far
+  middle_m: 25.0
+
 model:
   base: tiny              # "tiny": build the tiny random Qwen2.5-VL below; else a local Qwen2.5-VL-3B-Instruct folder
   tiny:                   # sizes of the tiny model (embedded default only; ignored for a local folder)
@@ -29,6 +109,52 @@ model:
     vision_intermediate_size: 64  # vision MLP width
     vision_num_heads: 2   # vision attention heads
     frame_pixels: 112896  # processor min = max pixels: 448x252 and 672x168 frames are kept unresized
+
+sft:
+  sources: [nuscenes, navsim]  # train one model on both benchmarks' train splits (paper: one model per benchmark)
+  mode: fast              # fast: train on labels (samples.parquet); detailed: on the P3-CoT (cot.parquet)
+  max_train_samples: 0    # per source; 0 = the whole train split
+  register: true          # register the final folder as a version of tracking.registered_model
+  trainer:                # trl.SFTConfig verbatim (paper: AdamW, lr 2e-5, batch 8; 1 epoch nuScenes / 2 NAVSIM)
+    learning_rate: 2.0e-4 # tiny random model: 10x the paper's 2e-5 so the loss visibly falls in a few steps
+    lr_scheduler_type: cosine
+    warmup_steps: 2
+    num_train_epochs: 1
+    per_device_train_batch_size: 4
+    gradient_accumulation_steps: 1
+    optim: adamw_torch
+    weight_decay: 0.0
+    max_grad_norm: 1.0
+    max_length: null      # never truncate: visual tokens sit in the prompt
+    logging_steps: 1
+    save_strategy: steps
+    save_steps: 20
+    save_total_limit: 2
+    bf16: false           # paper scale: true
+    activation_checkpointing: false  # TRL defaults to true; off for the tiny model (paper scale: true)
+    dataloader_pin_memory: false  # CPU default (paper scale: true)
+    dataloader_num_workers: 0
+
+evaluate:
+  models: [base, sft, constant_velocity, ego_mlp, gt]  # folders under models_dir, or the baselines
+  benchmarks: [nuscenes, navsim]
+  mode: fast              # prompt variant given to the models (the SFT mode)
+  max_samples: 0          # per benchmark; 0 = the whole test split
+  navsim_cases: world/navsim/metric_cases  # p3-metric-case/1 JSONL folder, relative to common.data_dir (or absolute)
+  generation:
+    backend: hf           # hf: in-process generate; openai: a vLLM server (infra/vllm/serve.sh infer MODEL)
+    max_new_tokens: 256   # a fast-mode answer is ~150-250 tokens with the tiny tokenizer
+    temperature: 0.0      # greedy
+    top_p: 1.0
+    batch_size: 8         # hf: prompts per generate call
+    concurrency: 8        # openai: requests in flight
+    base_url: http://127.0.0.1:8000/v1  # openai only
+    served_model: p3-policy  # openai only: the server's --served-model-name
+    timeout_s: 300        # openai only: per request
+  ego_mlp:
+    hidden: 64            # hidden units of the 2-layer MLP
+    epochs: 300           # full-batch Adam steps on the train split
+    lr: 0.01
 
 grpo:
   sources: [nuscenes]     # benchmarks in the RL set (paper: one model per benchmark; NAVSIM adds the PDMS term)

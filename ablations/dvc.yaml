@@ -19,6 +19,7 @@ stages:
         - ${common.data_dir}/p3/nuscenes/samples.parquet
       params:
         - common.seed
+        - rewards
         - grpo
       outs:
         - ${common.models_dir}/grpo/${item}

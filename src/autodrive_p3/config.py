@@ -25,6 +25,8 @@ from typing import Any, Literal
 
 import yaml
 
+from autodrive_p3.data.keyobjects import ActionRule, CommandRule, KeyObjectRule
+
 PARAMS_FILE = "params.yaml"
 
 
@@ -62,6 +64,139 @@ class TrackingConfig:
     def __post_init__(self) -> None:
         if not self.experiment:
             raise ValueError("experiment must be a non-empty name")
+
+
+@dataclass(frozen=True)
+class RewardWeightsConfig:
+    """Weights of the P3-GRPO reward components (paper: format:perception:prediction:planning = 1:2:2:5).
+
+    ``pdms`` weighs the NAVSIM PDM-score term, which the paper adds to the planning reward (so it defaults to the
+    planning weight); it is ignored on nuScenes.
+    """
+
+    format: float
+    perception: float
+    prediction: float
+    planning: float
+    pdms: float
+
+    def __post_init__(self) -> None:
+        for name in ("format", "perception", "prediction", "planning", "pdms"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"weights.{name} must be >= 0, got {getattr(self, name)}")
+
+
+@dataclass(frozen=True)
+class RewardsConfig:
+    """P3-GRPO rewards (``autodrive_p3.rewards``): weights and the parameters of the parameterised rewards."""
+
+    weights: RewardWeightsConfig
+    l2_max: float  # m, clip of the mean L2 inside the planning reward
+    iou_threshold: float  # a matched box pair is a true positive at IoU >= this
+    format_gate: bool  # a format reward of 0 zeroes every other reward (the authors' release)
+    pdms_version: Literal["v1", "v2"]  # NAVSIM score used in the planning term
+
+    def __post_init__(self) -> None:
+        if not self.l2_max > 0:
+            raise ValueError(f"l2_max must be > 0, got {self.l2_max}")
+        if not 0 < self.iou_threshold <= 1:
+            raise ValueError(f"iou_threshold must be in (0, 1], got {self.iou_threshold}")
+
+
+@dataclass(frozen=True)
+class WorldSourceConfig:
+    """Size and traffic knobs of one synthetic source (nuScenes-style scenes or NAVSIM-style logs)."""
+
+    scenes: int  # nuScenes: scenes; NAVSIM: logs
+    keyframes: int  # 2 Hz key frames per scene / log
+    width: int  # camera image size (px); intrinsics scale with it
+    height: int
+    lanes_min: int  # lanes per direction, drawn per scene in [min, max]
+    lanes_max: int
+    speed_limit: tuple[float, float]  # m/s range, drawn per scene
+    traffic_density: float  # moving vehicles per 100 m of lane
+    parked_density: float  # parked cars per 100 m of shoulder
+    pedestrian_density: float  # pedestrians per 100 m of sidewalk
+    cyclist_rate: float  # probability of a cyclist / motorcyclist ahead in the ego lane
+    command_mix: dict[str, float]  # weights of the ego's intention per scene: left, right, stop, straight
+    test_fraction: float  # share of scenes / logs in the test split
+
+    def __post_init__(self) -> None:
+        if self.scenes < 1 or self.keyframes < 14:
+            raise ValueError(f"scenes must be >= 1 and keyframes >= 14, got {self.scenes}, {self.keyframes}")
+        if self.width < 16 or self.height < 16:
+            raise ValueError(f"width and height must be >= 16, got {self.width}x{self.height}")
+        if not 1 <= self.lanes_min <= self.lanes_max <= 3:
+            raise ValueError(f"need 1 <= lanes_min <= lanes_max <= 3, got {self.lanes_min}, {self.lanes_max}")
+        if not 0 < self.speed_limit[0] <= self.speed_limit[1]:
+            raise ValueError(f"speed_limit must be an increasing positive range, got {self.speed_limit}")
+        if set(self.command_mix) != {"left", "right", "stop", "straight"} or min(self.command_mix.values()) < 0:
+            raise ValueError(f"command_mix needs non-negative left, right, stop, straight, got {self.command_mix}")
+        if sum(self.command_mix.values()) <= 0:
+            raise ValueError("command_mix weights sum to 0")
+        if min(self.traffic_density, self.parked_density, self.pedestrian_density) < 0:
+            raise ValueError("densities must be >= 0")
+        if not 0 <= self.cyclist_rate <= 1 or not 0 <= self.test_fraction < 1:
+            raise ValueError("cyclist_rate must be in [0, 1] and test_fraction in [0, 1)")
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """The synthetic driving world (stage ``world``)."""
+
+    scale: Literal["default", "paper"]  # paper: 850 nuScenes scenes x 40 key frames, 1382 NAVSIM logs x 97 frames
+    version: str  # nuScenes version folder, e.g. v1.0-p3synth
+    supersample: int  # render at N x the resolution and downscale (anti-aliasing)
+    jpeg_quality: int
+    workers: int  # processes for scene building (1: in-process)
+    nuscenes: WorldSourceConfig
+    navsim: WorldSourceConfig
+
+    def __post_init__(self) -> None:
+        if not self.version.startswith("v1.0-"):
+            raise ValueError(f"version must look like v1.0-<name>, got {self.version!r}")
+        if not 1 <= self.supersample <= 4 or not 1 <= self.jpeg_quality <= 100 or self.workers < 1:
+            raise ValueError("supersample must be in 1..4, jpeg_quality in 1..100, workers >= 1")
+
+
+@dataclass(frozen=True)
+class BuildDataConfig:
+    """P3 data build (stage ``build_data``): which splits of the world roots, and the labelling rules."""
+
+    nuscenes_version: str  # version folder of the nuScenes dataroot (v1.0-trainval, v1.0-mini, ...)
+    nuscenes_splits: dict[str, str]  # P3 split (train/val/test) -> devkit split name or "all"
+    navsim_splits: dict[str, str]  # P3 split -> navsim_logs/<folder>
+    navsim_frame_interval: int  # every n-th eligible NAVSIM frame becomes a sample (navtest: 1)
+    large_vehicle_length_m: float  # NAVSIM "vehicle" boxes longer than this are trucks
+    jpeg_quality: int  # of the stored model-input frames
+    command: CommandRule
+    keyobjects: KeyObjectRule
+    action: ActionRule
+
+    def __post_init__(self) -> None:
+        from autodrive_p3.types import SPLITS
+
+        for name in ("nuscenes_splits", "navsim_splits"):
+            bad = sorted(set(getattr(self, name)) - set(SPLITS))
+            if bad:
+                raise ValueError(f"{name}: {bad[0]!r} is not a P3 split {SPLITS}")
+        if self.navsim_frame_interval < 1:
+            raise ValueError(f"navsim_frame_interval must be >= 1, got {self.navsim_frame_interval}")
+        if not 1 <= self.jpeg_quality <= 100:
+            raise ValueError(f"jpeg_quality must be in 1..100, got {self.jpeg_quality}")
+
+
+@dataclass(frozen=True)
+class DatasetReportConfig:
+    """Dataset statistics (stage ``dataset_report``): the paper appendix tables and plots."""
+
+    paper_column: Literal["auto", "on", "off"]  # auto: the paper's numbers only when the data is real
+    near_m: float  # NAVSIM position bins: distance <= near_m is Near ...
+    middle_m: float  # ... <= middle_m Middle, farther Far
+
+    def __post_init__(self) -> None:
+        if not 0 < self.near_m < self.middle_m:
+            raise ValueError(f"expected 0 < near_m < middle_m, got {self.near_m}, {self.middle_m}")
 
 
 @dataclass(frozen=True)
@@ -171,12 +306,97 @@ class GRPOConfig:
 
 
 @dataclass(frozen=True)
+class SFTConfig:
+    """Cold-start SFT. ``trainer`` is ``trl.SFTConfig`` verbatim (checked by TRL when the stage builds it)."""
+
+    sources: tuple[str, ...]  # benchmarks in the training set (one model over all of them)
+    mode: Literal["fast", "detailed"]  # fast: labels only (samples.parquet); detailed: with CoT (cot.parquet)
+    max_train_samples: int  # per source; 0 = the whole train split
+    register: bool  # register the final model folder as a version of tracking.registered_model
+    trainer: dict[str, Any]
+
+    def __post_init__(self) -> None:
+        if not self.sources or any(s not in ("nuscenes", "navsim") for s in self.sources):
+            raise ValueError(f"sources must be a non-empty subset of [nuscenes, navsim], got {list(self.sources)}")
+        if self.max_train_samples < 0:
+            raise ValueError("max_train_samples must be >= 0")
+        for key in ("output_dir", "dataset_kwargs", "remove_unused_columns", "report_to", "seed"):
+            if key in self.trainer:
+                raise ValueError(f"trainer.{key} is set by the stage; remove it from params")
+
+
+@dataclass(frozen=True)
+class GenerationConfig:
+    """How a policy answers: backend, sampling (greedy when temperature is 0), batching / concurrency."""
+
+    backend: Literal["hf", "openai"]  # hf: transformers generate in process; openai: a vLLM server over HTTP
+    max_new_tokens: int
+    temperature: float  # 0 = greedy
+    top_p: float
+    batch_size: int  # hf: prompts per generate call
+    concurrency: int  # openai: requests in flight at once
+    base_url: str  # openai: e.g. http://127.0.0.1:8000/v1 (infra/vllm/serve.sh infer)
+    served_model: str  # openai: the server's --served-model-name
+    timeout_s: float  # openai: per request
+
+    def __post_init__(self) -> None:
+        if self.max_new_tokens < 1 or self.batch_size < 1 or self.concurrency < 1:
+            raise ValueError("max_new_tokens, batch_size and concurrency must be >= 1")
+        if self.temperature < 0 or not 0 < self.top_p <= 1:
+            raise ValueError("temperature must be >= 0 and top_p in (0, 1]")
+        if self.timeout_s <= 0:
+            raise ValueError("timeout_s must be > 0")
+
+
+@dataclass(frozen=True)
+class EgoMLPConfig:
+    """The ego-status MLP baseline (trained on the train split of each benchmark)."""
+
+    hidden: int
+    epochs: int
+    lr: float
+
+    def __post_init__(self) -> None:
+        if self.hidden < 1 or self.epochs < 1 or self.lr <= 0:
+            raise ValueError("hidden and epochs must be >= 1 and lr > 0")
+
+
+@dataclass(frozen=True)
+class EvaluateConfig:
+    """Which policies answer which benchmarks' test splits, and how."""
+
+    models: tuple[str, ...]  # model folders under models_dir, or baselines: constant_velocity, ego_mlp, gt
+    benchmarks: tuple[str, ...]
+    mode: Literal["fast", "detailed"]  # which prompt variant the models get
+    max_samples: int  # per benchmark; 0 = the whole test split
+    navsim_cases: str  # p3-metric-case/1 JSONL folder under common.data_dir (or absolute); token = metric_ref
+    generation: GenerationConfig
+    ego_mlp: EgoMLPConfig
+
+    def __post_init__(self) -> None:
+        if not self.models or len(set(self.models)) != len(self.models):
+            raise ValueError(f"models must be a non-empty list without repeats, got {list(self.models)}")
+        if not self.benchmarks or any(b not in ("nuscenes", "navsim") for b in self.benchmarks):
+            raise ValueError(f"benchmarks must be a subset of [nuscenes, navsim], got {list(self.benchmarks)}")
+        if self.max_samples < 0:
+            raise ValueError("max_samples must be >= 0")
+
+
+@dataclass(frozen=True)
 class Params:
     """The whole of params.yaml."""
 
     common: CommonConfig
     tracking: TrackingConfig
+    rewards: RewardsConfig
+    world: WorldConfig
+
+    build_data: BuildDataConfig
+    dataset_report: DatasetReportConfig
+
     model: ModelConfig
+    sft: SFTConfig
+    evaluate: EvaluateConfig
     grpo: GRPOConfig
     # Stage sections are added here as stages land; params.yaml and this class must agree key for key.
 
@@ -310,13 +530,23 @@ def flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 
 
 __all__ = [
+    "BuildDataConfig",
+    "DatasetReportConfig",
     "CommonConfig",
     "ConfigError",
+    "EgoMLPConfig",
+    "EvaluateConfig",
+    "GenerationConfig",
     "GRPOConfig",
     "ModelConfig",
     "Params",
+    "RewardWeightsConfig",
+    "RewardsConfig",
+    "SFTConfig",
     "TinyModelConfig",
     "TrackingConfig",
+    "WorldConfig",
+    "WorldSourceConfig",
     "flatten",
     "from_dict",
     "load_params",

@@ -1,1 +1,1 @@
-"""Trainers built from params: TRL configs filled from params sections verbatim."""
+"""Training: build TRL trainers (SFT, GRPO, distillation) from typed configs."""

@@ -242,3 +242,14 @@ def test_buffered_batches_keep_each_clip_with_its_row(tiny_dir, rows, tmp_path):
             text = tok.decode(ids[mask.bool()])
             (sid,) = [k for k in by_id if k in text]
             assert torch.equal(pixels, by_id[sid]), sid
+
+
+def test_default_rewards_are_the_p3_rewards_with_params_weights(tiny_dir, rows, tmp_path):
+    root, data = rows
+    params = params_with()
+    tr = build_grpo_trainer(
+        params, "planning_only", tiny_dir, Dataset.from_list(data), tmp_path / "o", frames_root=root
+    )
+    assert tr.reward_func_names == ["format", "perception", "prediction", "planning"]
+    w = params.rewards.weights
+    assert tr.reward_weights.tolist() == [w.format, 0.0, 0.0, w.planning]  # the variant zeroes two components
