@@ -191,7 +191,7 @@ grpo:
     scale_rewards: group  # advantage = (R - group mean) / group std (the paper's algorithm)
     num_generations: 8    # group size (paper 8)
     temperature: 1.0      # rollout sampling temperature
-    max_completion_length: 48  # tiny: a few steps in seconds; paper scale: 1024 (fast) / 2048 (detailed)
+    max_completion_length: 256  # a fast-mode answer is ~150-250 tiny-tokenizer tokens; paper profile: 1024
     per_device_train_batch_size: 8  # completions per device and step (1 prompt x 8 here; paper: 256 prompts/step)
     gradient_accumulation_steps: 1
     num_train_epochs: 1

@@ -2,7 +2,7 @@
 
 Needs a GPU and a running server of the model under test (docs/grpo.md, "vLLM rollouts")::
 
-    trl vllm-serve --model models/sft --host 127.0.0.1 --port 8000      # in the infra/vllm environment
+    CUDA_VISIBLE_DEVICES=0 infra/vllm/serve.sh rollout models/sft     # trl vllm-serve, infra/vllm environment
     VLLM_SERVER_URL=http://127.0.0.1:8000 VLLM_MODEL_DIR=models/sft pytest -m gpu tests/unit/training/test_grpo_vllm.py
 """
 
