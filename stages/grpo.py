@@ -30,11 +30,11 @@ import time
 from pathlib import Path
 
 from datasets import Dataset
-from transformers.trainer_utils import get_last_checkpoint
 
 from autodrive_p3.config import Params, load_params, to_dict
 from autodrive_p3.tracking import NullTracker, start_run
 from autodrive_p3.training.grpo import CollapseDetector, CurveCallback, build_grpo_trainer, grpo_rows, params_rewards
+from autodrive_p3.training.sft import fingerprint, resume_point
 
 
 def _samples(params: Params, split: str, limit: int) -> list:
@@ -82,15 +82,17 @@ def main(params: Params, variant: str | None = None) -> dict[str, float]:
     t0 = time.perf_counter()
     models, report = Path(common.models_dir), Path(common.reports_dir) / "grpo" / variant
     sft, out, ckpt = models / "sft", models / "grpo" / variant, models / "grpo-checkpoints" / variant
-    train = grpo_rows(_samples(params, "train", cfg.max_train_samples), cfg.mode, v["history"], v["video"])
-    held = (
-        grpo_rows(_samples(params, "test", cfg.eval_samples), cfg.mode, v["history"], v["video"])
-        if cfg.eval_samples
-        else []
-    )
+    train_samples = _samples(params, "train", cfg.max_train_samples)
+    held_samples = _samples(params, "test", cfg.eval_samples) if cfg.eval_samples else []
+    train = grpo_rows(train_samples, cfg.mode, v["history"], v["video"])
+    held = grpo_rows(held_samples, cfg.mode, v["history"], v["video"])
     if not train:
         raise ValueError(f"no train samples for {list(cfg.sources)} in {common.data_dir}/p3 ({cfg.mode} mode)")
     funcs, weights = params_rewards(params, _metric_cases(params))
+    # A checkpoint is resumed only if it was trained from the same inputs (a sweep point starts afresh).
+    files = sorted((f.name, f.stat().st_size, f.stat().st_mtime_ns) for f in sft.glob("*.safetensors"))
+    extra = {"variant": v, "rewards": to_dict(params.rewards), "mode": cfg.mode, "seed": common.seed, "sft": files}
+    resume = resume_point(ckpt, fingerprint(v["trainer"], train_samples, sft, extra))
     main_process = int(os.environ.get("RANK", "0")) == 0
     logged = {"grpo": to_dict(cfg), "variant": variant, "resolved": v, "rewards": to_dict(params.rewards)}
     run = (
@@ -112,8 +114,12 @@ def main(params: Params, variant: str | None = None) -> dict[str, float]:
             eval_dataset=Dataset.from_list(held) if held else None,
             callbacks=[curves],
         )
-        resume = get_last_checkpoint(str(ckpt)) if ckpt.is_dir() else None
-        before = {} if resume else _held_out(trainer, "before")
+        before_file = ckpt / "held_out_before.json"  # measured once per fingerprint, kept across resumes
+        if resume and before_file.is_file():
+            before = json.loads(before_file.read_text())
+        else:
+            before = _held_out(trainer, "before")
+            before_file.write_text(json.dumps(before))
         result = trainer.train(resume_from_checkpoint=resume)
         after = _held_out(trainer, "after")
         rows = curves.rows

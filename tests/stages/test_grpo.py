@@ -49,6 +49,12 @@ def test_grpo_stage_trains_writes_and_resumes(workdir):
     again = main(params)  # a rerun resumes from the last checkpoint: no new step
     assert again["resumed_from_step"] == 2.0
     assert len(list(csv.DictReader((report / "curve.csv").open()))) == 2
+    assert again["before/reward"] == m["before/reward"]  # the held-out "before" survives the resume
+    lr = params.grpo.trainer["learning_rate"] / 2  # a changed setting (a sweep point) trains afresh
+    changed = dataclasses.replace(
+        params, grpo=dataclasses.replace(params.grpo, trainer={**params.grpo.trainer, "learning_rate": lr})
+    )
+    assert main(changed)["resumed_from_step"] == 0.0
 
 
 def test_no_kl_variant_runs_without_a_reference(workdir):
