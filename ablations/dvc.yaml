@@ -20,6 +20,7 @@ stages:
       params:
         - common.seed
         - rewards
+        - evaluate.navsim_cases
         - grpo
       outs:
         - ${common.models_dir}/grpo/${item}

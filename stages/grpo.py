@@ -9,7 +9,7 @@ Checkpoints every ``save_steps`` go to ``models/grpo-checkpoints/<variant>`` (ke
 rerun resumes from the last one.
 
 Reads:  ${common.models_dir}/sft, ${common.data_dir}/p3/<source>/samples.parquet (cot.parquet in detailed mode),
-        ${common.data_dir}/world/navsim/metric_cases/*.jsonl (NAVSIM only)
+        ${common.data_dir}/${evaluate.navsim_cases}/*.jsonl (NAVSIM only: the PDMS term)
 Writes: ${common.models_dir}/grpo/<variant>/, ${common.models_dir}/grpo-checkpoints/<variant>/,
         reports/grpo/<variant>/{metrics.json,curve.csv}; MLflow run grpo-<variant> (curves, checkpoints, model)
 Run:    python -m stages.grpo [variant]          (default: grpo.variant; CPU, HF rollouts)
@@ -49,7 +49,7 @@ def _metric_cases(params: Params) -> dict[str, dict] | None:
         return None
     from autodrive_p3.rewards import load_metric_cases
 
-    folder = Path(params.common.data_dir) / "world" / "navsim" / "metric_cases"
+    folder = Path(params.common.data_dir) / params.evaluate.navsim_cases  # the cases evaluation scores against
     files = sorted(folder.glob("*.jsonl"))
     if not files:
         raise FileNotFoundError(f"{folder}: no metric cases (*.jsonl) for the NAVSIM PDMS reward")

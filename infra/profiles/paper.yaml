@@ -20,6 +20,7 @@ grpo:
   sources: [nuscenes]     # one model per benchmark (paper); NAVSIM: [navsim] (adds the PDMS term) and 10 epochs
   max_train_samples: 0
   eval_samples: 64
+  pdms_workers: 16        # NAVSIM: a group of 8 x 4 prompts per GPU step scored in parallel
   trainer:                # paper Table "Experimental setup", P3-GRPO: AdamW, lr 1e-6, group 8, KL 0.01, batch 256
     learning_rate: 1.0e-6
     beta: 0.01

@@ -265,6 +265,7 @@ class GRPOConfig:
     eval_samples: int  # per source, held-out (test split) prompts scored before and after; 0 = skip
     collapse_kl: float  # a logged KL above this flags the run as collapsed (the no-KL study); never stops it
     collapse_drop: float  # ... as does a reward falling this fraction below its best running mean
+    pdms_workers: int  # processes scoring the NAVSIM PDMS term of a batch (1 = in the trainer process)
     variant: str  # the variant `python -m stages.grpo` (and the DVC stage `grpo`) runs
     ablations: tuple[str, ...]  # the variants of ablations/dvc.yaml (on demand: grpo@<name>)
     variants: dict[str, Any]
@@ -273,6 +274,8 @@ class GRPOConfig:
     def __post_init__(self) -> None:
         if not self.sources or any(s not in ("nuscenes", "navsim") for s in self.sources):
             raise ValueError(f"sources must be a non-empty subset of [nuscenes, navsim], got {list(self.sources)}")
+        if self.pdms_workers < 1:
+            raise ValueError(f"pdms_workers must be >= 1, got {self.pdms_workers}")
         if min(self.max_train_samples, self.eval_samples) < 0:
             raise ValueError("max_train_samples and eval_samples must be >= 0")
         if not 0 < self.collapse_drop <= 1 or self.collapse_kl <= 0:

@@ -253,3 +253,25 @@ def test_default_rewards_are_the_p3_rewards_with_params_weights(tiny_dir, rows, 
     assert tr.reward_func_names == ["format", "perception", "prediction", "planning"]
     w = params.rewards.weights
     assert tr.reward_weights.tolist() == [w.format, 0.0, 0.0, w.planning]  # the variant zeroes two components
+
+
+def _fake_pdms(completions, source, metric_ref, future=None, **kw):
+    return [
+        None if s != "navsim" else float(len(c)) + len(r)
+        for c, s, r in zip(completions, source, metric_ref, strict=True)
+    ]
+
+
+_fake_pdms.__name__ = "pdms"
+
+
+def test_parallel_pdms_gives_the_serial_scores():
+    import pickle
+
+    from autodrive_p3.training.grpo import ParallelReward
+
+    cols = {"source": ["navsim", "nuscenes", "navsim", "navsim", "navsim"], "metric_ref": list("abcde")}
+    completions = ["x", "yy", "zzz", "w", "vv"]
+    par = ParallelReward(_fake_pdms, workers=2)
+    assert par(completions, **cols, trainer_state=None) == _fake_pdms(completions, **cols)
+    assert par.__name__ == "pdms" and pickle.loads(pickle.dumps(par))._pool is None
