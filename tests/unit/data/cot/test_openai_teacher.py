@@ -26,8 +26,10 @@ def test_good_answer(tmp_path, monkeypatch):
     # two stages per sample, the frame as a data URL, the key as a bearer token, tokens counted
     monkeypatch.setenv("P3_TEST_TEACHER_KEY", "sk-test-123")
     result, teacher, server = run(tmp_path, good, n_samples=3)
-    assert len(result.kept) == 3 and result.report["pass_rate"] == 1.0
-    assert len(server.requests) == 6 and set(server.auth) == {"Bearer sk-test-123"}
+    assert len(result.kept) == 3 and result.report["pass_rate"] == 1.0, (result.report, teacher.stats)
+    # 2 stages x 3 samples (+ any retry a loaded CI machine forces: a request slower than timeout_s)
+    assert len(server.requests) == 6 + teacher.stats["retries"], teacher.stats
+    assert set(server.auth) == {"Bearer sk-test-123"}
     image = server.requests[0]["messages"][0]["content"][0]
     assert image["type"] == "image_url" and image["image_url"]["url"].startswith("data:image/jpeg;base64,")
     assert server.requests[0]["model"] == "teacher" and server.requests[0]["temperature"] == 0.7
