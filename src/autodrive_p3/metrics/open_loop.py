@@ -10,7 +10,8 @@ Re-implemented from the description in ``shared/reference/metrics.md`` §1 (no r
   waypoint, no heading) is translated to each waypoint; the step collides if any of its cells is occupied. Steps
   where the GT trajectory already collides, and masked steps, are not counted; the denominator is still N.
 * **Layout.** ST-P3: rows = forward, cols = left, i.e. ``(row_m, col_m) = (y, -x)``; UniAD: rows = forward,
-  cols = right, ``(y, x)``. The occupancy must be laid out for the convention used (``rasterize`` does both).
+  cols = right, ``(y, x)``. The occupancy must be laid out for the convention used: :func:`rasterize` (in
+  :mod:`autodrive_p3.metrics.occupancy`) builds it from the stored future boxes for either convention.
 * **Horizon.** ``convention="stp3"``: the value at t s is the mean of the per-step values of steps 1..2t;
   ``"uniad"``: the per-step value at step 2t.
 
@@ -185,6 +186,13 @@ def evaluate(
     out["gt_collision_per_step"] = gt_col.sum(axis=0) / n
     out["n_samples"] = n
     return out
+
+
+def rasterize(records, convention: Convention) -> tuple[np.ndarray, np.ndarray]:
+    """The collision GT of stored future boxes: :func:`autodrive_p3.metrics.occupancy.rasterize` (see there)."""
+    from autodrive_p3.metrics.occupancy import rasterize as _rasterize  # that module imports this one
+
+    return _rasterize(records, convention)
 
 
 def evaluate_loop(pred, gt, occupancy, mask=None, convention: Convention = "stp3") -> dict:

@@ -134,3 +134,13 @@ def test_same_physical_collision_in_both_conventions(convention):
     r = evaluate(through, gt, occ, mask=valid, convention=convention)
     assert r["collision_per_step"].tolist() == [0, 1, 1, 1, 1, 0]  # 4..10 m ahead: through the car
     assert not evaluate(gt, gt, occ, mask=valid, convention=convention)["collision_per_step"].any()
+
+
+def test_open_loop_exposes_the_rasteriser():
+    # metrics.open_loop.rasterize is the same rasteriser (one implementation)
+    from autodrive_p3.metrics import open_loop
+
+    recs = [{"metric_ref": "a", "valid": [True] * 6, "boxes": [box(step=3, x=2.0)]}]
+    for conv in ("stp3", "uniad"):
+        a, b = open_loop.rasterize(recs, conv), rasterize(recs, conv)
+        assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1]) and a[0].any()
