@@ -31,14 +31,15 @@ def main() -> None:
     occ.reshape(-1)[rng.integers(0, occ.size, occ.size // 50)] = True
     print(f"open-loop metric, N = {args.n}, occupancy {occ.nbytes / 1e9:.2f} GB")
     for convention in ("stp3", "uniad"):
-        times = []
+        times, cpu = [], []
         for _ in range(args.repeat):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             out = evaluate(pred, gt, occ, mask=mask, convention=convention)
             times.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
         print(
-            f"  evaluate({convention}): best {min(times):.3f} s, median {np.median(times):.3f} s "
-            f"(l2_3s {out['l2_3s']:.3f} m, collision_3s {out['collision_3s']:.4f})"
+            f"  evaluate({convention}): wall best {min(times):.3f} s, median {np.median(times):.3f} s; CPU best "
+            f"{min(cpu):.3f} s (l2_3s {out['l2_3s']:.3f} m, collision_3s {out['collision_3s']:.4f}; target < 2 s)"
         )
     # Rasteriser: ~30 future boxes per frame (nuScenes val has ~30 annotations per key frame within 50 m).
     records = []

@@ -60,21 +60,25 @@ def main() -> None:
     rng = np.random.default_rng(0)
     completions, cols = make_batch(args.n, rng)
     per_reward = {name: [] for name in NAMES}
-    totals = []
+    totals, cpu = [], []
     for _ in range(args.repeat):
         _parse_text.cache_clear()
         _match.cache_clear()
-        t_start = time.perf_counter()
+        t_start, c_start = time.perf_counter(), time.process_time()
         for name in NAMES:
             t0 = time.perf_counter()
             values = REWARDS[name](completions, **cols)
             per_reward[name].append(time.perf_counter() - t0)
             assert len(values) == args.n
         totals.append(time.perf_counter() - t_start)
+        cpu.append(time.process_time() - c_start)
     print(f"P3-GRPO rewards, {args.n} completions (parse cache cleared per repeat, {args.repeat} repeats)")
     for name in NAMES:
-        print(f"  {name:<10}: median {np.median(per_reward[name]) * 1e3:7.1f} ms")
-    print(f"  all four  : best {min(totals):.3f} s, median {np.median(totals):.3f} s (target < 0.5 s)")
+        print(f"  {name:<10}: median {np.median(per_reward[name]) * 1e3:7.1f} ms (wall)")
+    print(
+        f"  all four  : wall best {min(totals):.3f} s, median {np.median(totals):.3f} s; CPU best {min(cpu):.3f} s, "
+        f"median {np.median(cpu):.3f} s (target < 0.5 s; wall includes waiting for a shared core)"
+    )
     fmt = REWARDS["format"](completions, **cols)
     print(f"  parsed: {sum(fmt):.0f} / {args.n}")
 

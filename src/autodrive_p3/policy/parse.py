@@ -282,9 +282,12 @@ def _number(v: Any, where: str) -> float:
     return f
 
 
+_PLAIN_NUMBERS = frozenset({int, float})
+
+
 def _floats(v: list, where: str) -> tuple[float, ...]:
     # Fast path (this runs for every number of every completion of a GRPO step): plain ints / floats, finite.
-    if all(type(c) is float or type(c) is int for c in v):
+    if set(map(type, v)) <= _PLAIN_NUMBERS:
         out = tuple(map(float, v))
         if all(map(math.isfinite, out)):
             return out
