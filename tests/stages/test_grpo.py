@@ -8,13 +8,10 @@ import json
 
 import pytest
 
-pytest.importorskip("autodrive_p3.data.prompts", reason="needs P3-06's data/prompts.py (merged separately)")
-pytest.importorskip("autodrive_p3.rewards", reason="needs P3-05's rewards (merged separately)")
-
-from autodrive_p3.config import load_params  # noqa: E402
-from autodrive_p3.data.store import write_samples  # noqa: E402
-from autodrive_p3.policy.tiny import save_tiny  # noqa: E402
-from tests.factories import make_samples  # noqa: E402
+from autodrive_p3.config import load_params
+from autodrive_p3.data.store import write_samples
+from autodrive_p3.policy.tiny import save_tiny
+from tests.factories import make_samples
 
 FAST = {"max_steps": 2, "max_completion_length": 8, "num_generations": 2, "per_device_train_batch_size": 4}
 

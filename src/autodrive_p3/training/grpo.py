@@ -8,8 +8,8 @@ embeddings and no pixels. GRPO then trains a blind policy without any error (mea
 :class:`VideoGRPOTrainer` keeps TRL's algorithm untouched and only carries the clip:
 
 * ``_tokenize_prompts`` renders each prompt with the chat template and encodes it with its clip through the real
-  Qwen2.5-VL processor (frames unresized, ``fps`` metadata so ``second_per_grid_ts`` = 2 frames / 2 fps = 1 s);
-  rows of one group share one encoding;
+  Qwen2.5-VL processor with ``data.prompts.video_kwargs`` (the clip semantics of SFT and evaluation: frames
+  unresized, 2 fps metadata so ``second_per_grid_ts`` = 2 frames / 2 fps = 1 s); a group's rows share one encoding;
 * ``_get_per_token_logps_and_entropies`` adds ``pixel_values_videos``, ``video_grid_thw``,
   ``second_per_grid_ts`` and ``mm_token_type_ids`` (M-RoPE needs it) to every forward, chunk by chunk, for the
   old-policy, reference and policy (with gradients) log-probs;
@@ -40,11 +40,9 @@ import torch
 import trl
 from PIL import Image
 from transformers import TrainerCallback
-from transformers.video_utils import VideoMetadata
 
 from autodrive_p3.config import Params
-
-FPS = 2.0  # frames are 0.5 s apart in both benchmarks (paper: video at 2 fps)
+from autodrive_p3.data.prompts import messages, video_kwargs
 
 
 class GRPODataError(ValueError):
@@ -67,29 +65,6 @@ def load_clip(frames: Sequence[str], image_size: Sequence[int], root: Path) -> l
     return out
 
 
-def clip_videos_kwargs(n_frames: int, image_size: Sequence[int], fps: float = FPS) -> dict[str, Any]:
-    """Processor ``videos_kwargs`` for one clip: fps metadata, every frame kept, frames unresized (min = max px).
-
-    >>> kw = clip_videos_kwargs(6, (448, 252))
-    >>> kw["size"], kw["video_metadata"][0].fps
-    ({'shortest_edge': 112896, 'longest_edge': 112896}, 2.0)
-    """
-    w, h = image_size
-    meta = VideoMetadata(
-        total_num_frames=n_frames,
-        fps=fps,
-        width=w,
-        height=h,
-        duration=n_frames / fps,
-        frames_indices=list(range(n_frames)),
-    )
-    return {
-        "video_metadata": [meta],
-        "size": {"shortest_edge": w * h, "longest_edge": w * h},
-        "do_sample_frames": False,
-    }
-
-
 def has_video_part(prompt: Sequence[dict[str, Any]]) -> bool:
     """Whether a chat prompt holds a video part (HF datasets give every part every key, so test ``type``)."""
     return any(
@@ -110,10 +85,9 @@ class _WithInputs:
 class VideoGRPOTrainer(trl.GRPOTrainer):
     """``trl.GRPOTrainer`` whose prompts carry a driving clip as a video part (see the module docstring)."""
 
-    def __init__(self, *args: Any, frames_root: str | Path = ".", fps: float = FPS, **kwargs: Any) -> None:
+    def __init__(self, *args: Any, frames_root: str | Path = ".", **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self.frames_root = Path(frames_root)
-        self.fps = fps
         self._video_token_id = self.model.config.video_token_id
         self._clips: list[tuple[tuple[str, ...], tuple[int, int]]] | None = None  # the batch's clips, row order
         self._video: dict[str, torch.Tensor] | None = None  # clip tensors of the forwards in flight
@@ -165,12 +139,9 @@ class VideoGRPOTrainer(trl.GRPOTrainer):
         for text, (frames, size) in zip(texts, self._clips, strict=True):
             key = (text, frames, size)
             if key not in cache:
-                enc = proc(
-                    text=[text],
-                    videos=[load_clip(frames, size, self.frames_root)],
-                    videos_kwargs=clip_videos_kwargs(len(frames), size, self.fps),
-                    return_tensors="pt",
-                )
+                clip = load_clip(frames, size, self.frames_root)
+                # data.prompts.video_kwargs: the clip semantics SFT and evaluation use (2 fps, unresized frames)
+                enc = proc(text=[text], videos=[clip], videos_kwargs=video_kwargs([clip]), return_tensors="pt")
                 cache[key] = enc
             encoded.append(cache[key])
         device = self.accelerator.device
@@ -475,8 +446,6 @@ def grpo_rows(
     clip for its last frame as one image (the image-only ablation): an ``{"type": "image"}`` part and an ``image``
     column, which TRL's own image path carries.
     """
-    from autodrive_p3.data.prompts import messages
-
     rows = []
     for s in samples:
         shown = s if history else dataclasses.replace(s, history=())
