@@ -9,6 +9,7 @@ stages:
       - world
     outs:
       - ${common.data_dir}/world/nuscenes
+      - ${common.data_dir}/world/navsim
     metrics:
       - reports/world/metrics.json:
           cache: false
@@ -36,6 +37,7 @@ stages:
     deps:
       - stages/dataset_report.py
       - src/autodrive_p3/data/report.py
+      - src/autodrive_p3/data/store.py
       - ${common.data_dir}/p3/nuscenes/samples.parquet
       - ${common.data_dir}/p3/navsim/samples.parquet
     params:
@@ -122,6 +124,36 @@ stages:
     metrics:  # per-model folders reports/evaluate/<model>/<benchmark>/ are rewritten on every run
       - ${common.reports_dir}/evaluate/metrics.json:
           cache: false
+  cot:
+    cmd: python -m stages.cot
+    deps:
+      - stages/cot.py
+      - src/autodrive_p3/data/cot
+      - src/autodrive_p3/policy/parse.py
+      - src/autodrive_p3/rewards/scores.py
+      - ${common.data_dir}/p3/nuscenes/samples.parquet
+      - ${common.data_dir}/p3/nuscenes/frames
+      - ${common.data_dir}/p3/navsim/samples.parquet
+      - ${common.data_dir}/p3/navsim/frames
+    params:
+      - common.data_dir
+      - cot
+    outs:
+      - reports/cot/report.json:
+          cache: false
+      - ${common.data_dir}/p3/nuscenes/cot.parquet
+      - ${common.data_dir}/p3/nuscenes/cot_fast.parquet
+      - ${common.data_dir}/p3/navsim/cot.parquet
+      - ${common.data_dir}/p3/navsim/cot_fast.parquet
+      - ${common.data_dir}/p3/nuscenes/cot_cache:
+          persist: true
+          cache: false
+      - ${common.data_dir}/p3/navsim/cot_cache:
+          persist: true
+          cache: false
+    metrics:
+      - reports/cot/metrics.json:
+          cache: false
   grpo:  # the default variant (grpo.variant, P3-GRPO); the ablations are on demand in ablations/dvc.yaml
     cmd: python -m stages.grpo
     deps:
@@ -149,4 +181,3 @@ stages:
       - ${common.reports_dir}/grpo/${grpo.variant}/curve.csv:
           x: step
           y: reward/total
-          cache: false

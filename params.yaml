@@ -44,7 +44,7 @@ world:
     parked_density: 3.0   # parked cars per 100 m of shoulder
     pedestrian_density: 2.0  # pedestrians per 100 m of sidewalk
     cyclist_rate: 0.15    # probability of a cyclist / motorcyclist ahead in the ego lane
-    command_mix: {left: 0.08, right: 0.08, stop: 0.3, straight: 0.54}  # ego intention per scene (tuned to the appendix)
+    command_mix: {left: 0.1, right: 0.1, stop: 0.4, straight: 0.4}  # ego intention per scene, tuned so frame commands land near the appendix
     test_fraction: 0.25   # share of scenes in the devkit val split
   navsim:
     scenes: 4             # logs; each frame with 3 s of history and 5 s of future is a scene token (metric case)
@@ -54,11 +54,11 @@ world:
     lanes_min: 2
     lanes_max: 3
     speed_limit: [10.0, 15.0]
-    traffic_density: 2.0
-    parked_density: 3.0
-    pedestrian_density: 2.5
-    cyclist_rate: 0.2
-    command_mix: {left: 0.2, right: 0.12, stop: 0.06, straight: 0.62}
+    traffic_density: 4.0
+    parked_density: 5.0
+    pedestrian_density: 3.0
+    cyclist_rate: 0.5
+    command_mix: {left: 0.4, right: 0.16, stop: 0.04, straight: 0.4}
     test_fraction: 0.25   # share of logs under navsim_logs/test (the rest: trainval)
 
 build_data:
@@ -72,6 +72,7 @@ build_data:
   navsim_frame_interval: 1        # every n-th eligible NAVSIM frame is a sample (navtest uses 1)
   large_vehicle_length_m: 6.5     # NAVSIM has one "vehicle" class: longer boxes are labelled truck
   jpeg_quality: 90                # stored 448x252 / 672x168 model-input frames
+  workers: 1                      # processes building nuScenes scenes in parallel (same output for any value)
   command:
     lateral_m: 2.0                # |x| at 3 s >= this: right (x > 0) / left (x < 0), as ST-P3
     stop_distance_m: 1.0          # ego moves less than this in 3 s: stop
@@ -155,6 +156,24 @@ evaluate:
     hidden: 64            # hidden units of the 2-layer MLP
     epochs: 300           # full-batch Adam steps on the train split
     lr: 0.01
+
+cot:                   # P3-CoT synthesis (stages/cot.py, src/autodrive_p3/data/cot)
+  teacher: template    # template (offline, from the labels) | openai (an OpenAI-compatible server, see infra/vllm)
+  sources: [nuscenes, navsim]
+  splits: [train]      # CoT is training data; evaluation reads samples.parquet
+  max_attempts: 3      # teacher calls per stage and sample before dropping it
+  iou_threshold: 0.5   # teacher answer boxes must match the labels one to one at this IoU
+  trajectory_tol_m: 0.1  # every teacher waypoint within this distance of the label (m)
+  openai:
+    base_url: http://127.0.0.1:8000/v1    # `vllm serve` of infra/vllm/teacher.yaml
+    model: Qwen/Qwen2.5-VL-72B-Instruct   # served model name (--served-model-name)
+    api_key_env: OPENAI_API_KEY           # env var with the key ("" for none); never logged
+    temperature: 0.7     # > 0 so a regeneration draws a different chain
+    max_tokens: 1536
+    timeout_s: 300
+    concurrency: 16      # requests in flight
+    max_retries: 4       # on 429 / 5xx / timeout / connection error
+    backoff_s: 2.0       # first backoff, doubles per retry
 
 grpo:
   sources: [nuscenes]     # benchmarks in the RL set (paper: one model per benchmark; NAVSIM adds the PDMS term)

@@ -29,6 +29,39 @@ app.add_typer(score_app, name="score")
 
 # Commands are added to these groups (and to `app`) by the modules that own them, below.
 
+world_app = typer.Typer(no_args_is_help=True, help="Look at the synthetic world (frames with projected boxes).")
+app.add_typer(world_app, name="world")
+
+
+@world_app.command("show")
+def world_show(
+    root: Path = Path("data/world/nuscenes"),
+    version: str = "v1.0-p3synth",
+    scene: str | None = None,
+    index: int = 8,
+    out: Path = Path("world_frame.png"),
+    scale: int = 2,
+) -> None:
+    """Draw a nuScenes CAM_FRONT key frame with its annotation boxes (read back through the devkit)."""
+    from autodrive_p3.world.viz import show_nuscenes
+
+    print(show_nuscenes(root, version, scene, index, out, scale))
+
+
+@world_app.command("show-navsim")
+def world_show_navsim(
+    log: str,
+    root: Path = Path("data/world/navsim"),
+    split: str = "test",
+    frame: int = 5,
+    out: Path = Path("world_navsim_frame.png"),
+    scale: int = 1,
+) -> None:
+    """Draw a NAVSIM log frame (CAM_L0 | CAM_F0 | CAM_R0) with its annotation boxes."""
+    from autodrive_p3.world.viz import show_navsim
+
+    print(show_navsim(root, split, log, frame, out, scale))
+
 
 @score_app.command("navsim")
 def score_navsim(
@@ -101,6 +134,12 @@ def _bar(desc: str, unit: str):
     return bar, update
 
 
+def _fail(e: Exception) -> typer.Exit:
+    """Bad input: the message (it names the file and the field) instead of a traceback; exit status 1."""
+    typer.echo(f"error: {e}", err=True)
+    return typer.Exit(1)
+
+
 def _rules(params: Path):
     from autodrive_p3.config import load_params
 
@@ -117,6 +156,7 @@ def build_nuscenes_cmd(
     occupancy: Path = typer.Option(None, help="collision GT file (default: <out folder>/occupancy.parquet)"),
     frames: Path = typer.Option(None, help="frame folder (default: <out folder>/frames)"),
     params: Path = typer.Option(Path("params.yaml"), help="labelling rules from its build_data section"),
+    workers: int = typer.Option(0, help="parallel processes (default: build_data.workers)"),
 ) -> None:
     """Build P3 samples + collision GT from a nuScenes-format dataroot (through the official devkit)."""
     from autodrive_p3.data.build import nuscenes_to_files, rules_from
@@ -124,17 +164,21 @@ def build_nuscenes_cmd(
 
     cfg = _rules(params)
     bar, update = _bar(f"nuscenes {split}", "key frame")
-    with bar:
-        build = nuscenes_to_files(
-            dataroot,
-            version,
-            {label or default_label(split): split},
-            out,
-            occupancy or out.parent / "occupancy.parquet",
-            frames or out.parent / "frames",
-            rules_from(cfg),
-            update,
-        )
+    try:
+        with bar:
+            build = nuscenes_to_files(
+                dataroot,
+                version,
+                {label or default_label(split): split},
+                out,
+                occupancy or out.parent / "occupancy.parquet",
+                frames or out.parent / "frames",
+                rules_from(cfg),
+                update,
+                workers or cfg.workers,
+            )
+    except ValueError as e:  # DatasetError, ImageError and bad split names are ValueErrors
+        raise _fail(e) from None
     print(f"{len(build.samples)} samples -> {out}")
 
 
@@ -156,17 +200,20 @@ def build_navsim_cmd(
     cfg = _rules(params)
     label = label or default_label(split)
     bar, update = _bar(f"navsim {split}", "log")
-    with bar:
-        build = navsim_to_files(
-            root,
-            {label: split},
-            out,
-            frames or out.parent / "frames",
-            rules_from(cfg),
-            cfg.navsim_frame_interval,
-            cfg.large_vehicle_length_m,
-            update,
-        )
+    try:
+        with bar:
+            build = navsim_to_files(
+                root,
+                {label: split},
+                out,
+                frames or out.parent / "frames",
+                rules_from(cfg),
+                cfg.navsim_frame_interval,
+                cfg.large_vehicle_length_m,
+                update,
+            )
+    except ValueError as e:  # DatasetError, UnsafePickleError and ImageError are ValueErrors
+        raise _fail(e) from None
     print(f"{len(build.samples)} samples -> {out}")
 
 

@@ -29,20 +29,19 @@ raises :class:`~autodrive_p3.data.images.ImageError` naming the jpg.
 from __future__ import annotations
 
 import json
+import multiprocessing
 import re
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from PIL import Image
 
+from autodrive_p3.data.common import Build, DatasetError, Rules
 from autodrive_p3.data.images import load_image, repo_relative, save_frame
 from autodrive_p3.data.keyobjects import (
-    ActionRule,
-    CommandRule,
-    KeyObjectRule,
     clip_box,
     ego_command,
     key_reason,
@@ -74,34 +73,12 @@ OCC_CATEGORIES = ("vehicle.", "human.")  # what either collision protocol can us
 _SCENE_NAME = re.compile(r"^scene-\d{4}$")
 
 
-class DatasetError(ValueError):
-    """A dataset file is missing or malformed; the message names the file (and the record or field)."""
+def check_tables(dataroot: str | Path, version: str, parse: bool = True) -> None:
+    """Each of the 13 tables exists (and, with ``parse``, is a JSON list of records with a token).
 
-
-@dataclass(frozen=True)
-class Rules:
-    """Everything a source builder needs besides the paths (filled from ``build_data`` params)."""
-
-    command: CommandRule
-    keyobjects: KeyObjectRule
-    action: ActionRule
-    jpeg_quality: int = 90
-
-
-@dataclass
-class Build:
-    """What a builder returns: the samples, the collision GT rows (nuScenes) and counters for the report."""
-
-    samples: list[Sample] = field(default_factory=list)
-    occupancy: list[dict[str, Any]] = field(default_factory=list)
-    stats: dict[str, float] = field(default_factory=dict)
-
-    def count(self, key: str, n: float = 1) -> None:
-        self.stats[key] = self.stats.get(key, 0) + n
-
-
-def check_tables(dataroot: str | Path, version: str) -> None:
-    """Each of the 13 tables exists and is a JSON list of records with a token (the devkit's errors name no file)."""
+    The devkit's own errors name no file; parsing is only done after the devkit failed (see :func:`open_nuscenes`),
+    since the real tables are gigabytes.
+    """
     folder = Path(dataroot) / version
     if not folder.is_dir():
         raise DatasetError(f"{folder}: nuScenes version folder not found")
@@ -109,6 +86,8 @@ def check_tables(dataroot: str | Path, version: str) -> None:
         path = folder / f"{name}.json"
         if not path.is_file():
             raise DatasetError(f"{path}: table file not found")
+        if not parse:
+            continue
         try:
             records = json.loads(path.read_text())
         except (json.JSONDecodeError, UnicodeDecodeError) as e:
@@ -121,13 +100,14 @@ def check_tables(dataroot: str | Path, version: str) -> None:
 
 
 def open_nuscenes(dataroot: str | Path, version: str):
-    """A devkit ``NuScenes`` after :func:`check_tables`; devkit load errors are re-raised naming the version folder."""
+    """A devkit ``NuScenes``; a load failure is re-raised naming the bad table (or the version folder)."""
     from nuscenes.nuscenes import NuScenes
 
-    check_tables(dataroot, version)
+    check_tables(dataroot, version, parse=False)
     try:
         return NuScenes(version=version, dataroot=str(dataroot), verbose=False)
-    except Exception as e:  # the devkit raises KeyError, AssertionError or a bare Exception on a bad dataset
+    except Exception as e:  # the devkit raises JSONDecodeError, KeyError, AssertionError or a bare Exception
+        check_tables(dataroot, version)  # names the malformed table, if that is the cause
         raise DatasetError(f"{Path(dataroot) / version}: the devkit cannot load it ({type(e).__name__}: {e})") from e
 
 
@@ -259,51 +239,67 @@ def build_nuscenes(
     rules: Rules,
     label: str | None = None,
     progress: Callable[[int, int], None] | None = None,
+    workers: int = 1,
 ) -> Build:
     """Samples and collision GT of every eligible key frame of ``split``; frames are written under ``frames_dir``.
 
     ``progress(n, total)`` is called after each scene with its number of key frames and the split's total.
+    ``workers`` > 1 builds scenes in forked processes (the loaded tables are shared copy-on-write); the result is
+    the same, in the same order.
     """
     dataroot = Path(dataroot)
     nusc = open_nuscenes(dataroot, version)
     scenes = scenes_of_split(nusc, split)
     if not scenes:
         raise DatasetError(f"{nusc.table_root}/scene.json: no scene of split {split!r}")
-    label = label or default_label(split)
-    can_speed = _CanSpeed(dataroot)
-    build = Build()
-    written: set[str] = set()
+    _JOB.update(nusc=nusc, dataroot=dataroot, scenes=scenes, rules=rules, label=label or default_label(split),
+                can_speed=_CanSpeed(dataroot), frames_dir=frames_dir)  # fmt: skip
     total = sum(int(s.get("nbr_samples", 0)) for s in scenes)
-    n_past, n_fut = HISTORY["nuscenes"], HORIZON["nuscenes"]
-    for scene in scenes:
-        samples, token = [], scene["first_sample_token"]
-        while token:
-            samples.append(_get(nusc, "sample", token, f"scene {scene['name']}"))
-            token = samples[-1]["next"]
-        lidar = [_channel(nusc, s, "LIDAR_TOP") for s in samples]
-        s2g = [_sensor_to_global(nusc, sd) for sd in lidar]
-        anns = [_annotations(nusc, s) for s in samples]
-        for i in range(n_past, len(samples) - n_fut):
-            _one(
-                nusc,
-                dataroot,
-                scene,
-                samples,
-                lidar,
-                s2g,
-                anns,
-                i,
-                rules,
-                label,
-                can_speed,
-                frames_dir,
-                written,
-                build,
-            )
-        build.count("nuscenes_key_frames", len(samples))
-        if progress:
-            progress(len(samples), total)
+    build = Build()
+    try:
+        if workers > 1:
+            with multiprocessing.get_context("fork").Pool(workers) as pool:
+                parts = pool.imap(_scene_job, range(len(scenes)))
+                for part in parts:
+                    _absorb(build, part, progress, total)
+        else:
+            for k in range(len(scenes)):
+                _absorb(build, _scene_job(k), progress, total)
+    finally:
+        _JOB.clear()
     build.count("nuscenes_scenes", len(scenes))
+    return build
+
+
+_JOB: dict[str, Any] = {}  # what a scene job needs; set before forking so workers inherit it
+
+
+def _absorb(build: Build, part: Build, progress, total: int) -> None:
+    build.samples += part.samples
+    build.occupancy += part.occupancy
+    for k, v in part.stats.items():
+        build.count(k, v)
+    if progress:
+        progress(int(part.stats.get("nuscenes_key_frames", 0)), total)
+
+
+def _scene_job(k: int) -> Build:
+    """All samples of scene ``k`` of ``_JOB['scenes']`` (a scene's frames belong to it alone)."""
+    j = _JOB
+    nusc, scene = j["nusc"], j["scenes"][k]
+    n_past, n_fut = HISTORY["nuscenes"], HORIZON["nuscenes"]
+    build, written = Build(), set()
+    samples, token = [], scene["first_sample_token"]
+    while token:
+        samples.append(_get(nusc, "sample", token, f"scene {scene['name']}"))
+        token = samples[-1]["next"]
+    lidar = [_channel(nusc, s, "LIDAR_TOP") for s in samples]
+    s2g = [_sensor_to_global(nusc, sd) for sd in lidar]
+    anns = [_annotations(nusc, s) for s in samples]
+    for i in range(n_past, len(samples) - n_fut):
+        _one(nusc, j["dataroot"], scene, samples, lidar, s2g, anns, i, j["rules"], j["label"], j["can_speed"],
+             j["frames_dir"], written, build)  # fmt: skip
+    build.count("nuscenes_key_frames", len(samples))
     build.count("nuscenes_frames_written", len(written))
     return build
 

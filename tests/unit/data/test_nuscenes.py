@@ -2,16 +2,19 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from autodrive_p3.data.images import ImageError
 from autodrive_p3.data.keyobjects import ActionRule, CommandRule, KeyObjectRule
-from autodrive_p3.data.nuscenes import DatasetError, Rules, build_nuscenes
+from autodrive_p3.data.common import DatasetError, Rules
+from autodrive_p3.data.nuscenes import build_nuscenes
 from autodrive_p3.data.occupancy import read_occupancy, write_occupancy
 from autodrive_p3.frames import answer_to_navsim, global_to_local, local_to_global, navsim_to_answer
 from tests.fixtures import nuscenes_tiny as fx
@@ -96,6 +99,13 @@ def test_speed_from_can_bus_and_fallback_from_ego_poses(root, tmp_path):
     with_can = build_nuscenes(root, fx.VERSION, "mini_train", tmp_path / "g", RULES)
     assert with_can.samples[0].speed == pytest.approx(fx.CAN_SPEED)
     assert "nuscenes_speed_fallback" not in with_can.stats
+
+
+def test_parallel_build_gives_the_same_samples(root, build, tmp_path):
+    par = build_nuscenes(root, fx.VERSION, "mini_train", tmp_path / "p", RULES, workers=2)
+    strip = [dataclasses.replace(s, frames=tuple(Path(f).name for f in s.frames)) for s in build.samples]
+    assert [dataclasses.replace(s, frames=tuple(Path(f).name for f in s.frames)) for s in par.samples] == strip
+    assert par.occupancy == build.occupancy and par.stats == build.stats
 
 
 def test_frames_are_six_front_images_resized(build):
