@@ -145,6 +145,7 @@ def main(params: Params, variant: str | None = None) -> dict[str, float]:
             shutil.rmtree(tmp, ignore_errors=True)
             trainer.save_model(str(tmp))
             trainer.processing_class.save_pretrained(tmp)
+            (tmp / "training_args.bin").unlink(missing_ok=True)  # a pickle: model folders hold safetensors only
             shutil.rmtree(out, ignore_errors=True)
             tmp.rename(out)  # the folder appears whole or not at all
             report.mkdir(parents=True, exist_ok=True)

@@ -37,6 +37,7 @@ def test_grpo_stage_trains_writes_and_resumes(workdir):
     assert m["steps"] == 2 and m["reference_model"] == 1.0
     assert "before/reward" in m and "after/planning" in m  # held-out reward before and after
     assert (root / "models/grpo/p3/model.safetensors").is_file()
+    assert not list((root / "models/grpo/p3").glob("*.bin"))  # no pickles in a model folder
     report = root / "reports/grpo/p3"
     assert json.loads((report / "metrics.json").read_text())["steps"] == 2
     rows = list(csv.DictReader((report / "curve.csv").open()))
