@@ -8,13 +8,10 @@ import json
 
 import pytest
 
-pytest.importorskip("autodrive_p3.data.prompts", reason="needs P3-06's data/prompts.py (merged separately)")
-pytest.importorskip("autodrive_p3.rewards", reason="needs P3-05's rewards (merged separately)")
-
-from autodrive_p3.config import load_params  # noqa: E402
-from autodrive_p3.data.store import write_samples  # noqa: E402
-from autodrive_p3.policy.tiny import save_tiny  # noqa: E402
-from tests.factories import make_samples  # noqa: E402
+from autodrive_p3.config import load_params
+from autodrive_p3.data.store import write_samples
+from autodrive_p3.policy.tiny import save_tiny
+from tests.factories import make_samples
 
 FAST = {"max_steps": 2, "max_completion_length": 8, "num_generations": 2, "per_device_train_batch_size": 4}
 
@@ -40,6 +37,7 @@ def test_grpo_stage_trains_writes_and_resumes(workdir):
     assert m["steps"] == 2 and m["reference_model"] == 1.0
     assert "before/reward" in m and "after/planning" in m  # held-out reward before and after
     assert (root / "models/grpo/p3/model.safetensors").is_file()
+    assert not list((root / "models/grpo/p3").glob("*.bin"))  # no pickles in a model folder
     report = root / "reports/grpo/p3"
     assert json.loads((report / "metrics.json").read_text())["steps"] == 2
     rows = list(csv.DictReader((report / "curve.csv").open()))
