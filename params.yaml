@@ -18,10 +18,10 @@ model:
   base: tiny              # "tiny": build the tiny random Qwen2.5-VL below; else a local Qwen2.5-VL-3B-Instruct folder
   tiny:                   # sizes of the tiny model (embedded default only; ignored for a local folder)
     vocab_size: 2048      # upper bound of the BPE vocabulary trained on the training prompts + answers
-    hidden_size: 64       # language model width
-    intermediate_size: 128  # language model MLP width
-    num_hidden_layers: 2  # language model depth
-    num_attention_heads: 4  # head dim 16 (M-RoPE sections derived from it)
+    hidden_size: 128      # language model width
+    intermediate_size: 256  # language model MLP width
+    num_hidden_layers: 4  # language model depth (2 x 64 wide learnt the answer format far slower)
+    num_attention_heads: 4  # head dim 32 (M-RoPE sections derived from it)
     num_key_value_heads: 2  # grouped-query attention, as in Qwen2.5
     max_position_embeddings: 4096  # prompt (~600) + answer tokens fit easily
     vision_depth: 2       # vision transformer blocks (the last one attends globally)
@@ -36,11 +36,11 @@ sft:
   max_train_samples: 0    # per source; 0 = the whole train split
   register: true          # register the final folder as a version of tracking.registered_model
   trainer:                # trl.SFTConfig verbatim (paper: AdamW, lr 2e-5, batch 8; 1 epoch nuScenes / 2 NAVSIM)
-    learning_rate: 2.0e-4 # tiny random model: 10x the paper's 2e-5 so the loss visibly falls in a few steps
+    learning_rate: 3.0e-3 # tiny random model from scratch (paper: 2e-5 from a pretrained 3B; see paper profile)
     lr_scheduler_type: cosine
-    warmup_steps: 2
-    num_train_epochs: 1
-    per_device_train_batch_size: 4
+    warmup_steps: 5
+    num_train_epochs: 8     # tiny model: the answer format needs hundreds of steps (paper: 1)
+    per_device_train_batch_size: 2  # more updates per epoch on the small embedded train split
     gradient_accumulation_steps: 1
     optim: adamw_torch
     weight_decay: 0.0
@@ -48,7 +48,7 @@ sft:
     max_length: null      # never truncate: visual tokens sit in the prompt
     logging_steps: 1
     save_strategy: steps
-    save_steps: 20
+    save_steps: 50
     save_total_limit: 2
     bf16: false           # paper scale: true
     activation_checkpointing: false  # TRL defaults to true; off for the tiny model (paper scale: true)
