@@ -36,7 +36,6 @@ from typing import Any
 
 import cv2
 import numpy as np
-import pyarrow.parquet as pq
 
 from autodrive_p3.metrics.open_loop import CONVENTIONS, DX, GRID, N_STEPS, Convention
 
@@ -123,15 +122,10 @@ def rasterize(records: Sequence[Mapping[str, Any]], convention: Convention) -> t
 
 
 def read_occupancy(path: str | Path) -> dict[str, dict[str, Any]]:
-    """``metric_ref -> record`` from an ``occupancy.parquet``; a missing file or column is named in the error."""
-    path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"{path}: occupancy file not found")
-    table = pq.read_table(path)
-    missing = [c for c in OCCUPANCY_COLUMNS if c not in table.column_names]
-    if missing:
-        raise ValueError(f"{path}: missing column {missing[0]!r} (expected {', '.join(OCCUPANCY_COLUMNS)})")
-    return {rec["metric_ref"]: rec for rec in table.select(list(OCCUPANCY_COLUMNS)).to_pylist()}
+    """``metric_ref -> record`` from an ``occupancy.parquet`` (schema checked by the data package's reader)."""
+    from autodrive_p3.data.occupancy import read_occupancy as read_rows
+
+    return {rec["metric_ref"]: rec for rec in read_rows(path)}
 
 
 def load_occupancy(

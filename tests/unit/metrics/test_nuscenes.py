@@ -10,12 +10,13 @@ import pytest
 from typer.testing import CliRunner
 
 from autodrive_p3.cli import app
-from autodrive_p3.data.store import write_samples
+from autodrive_p3.data.occupancy import write_occupancy
+from autodrive_p3.data.store import StoreError, write_samples
 from autodrive_p3.metrics.nuscenes import score_nuscenes
 from autodrive_p3.policy.parse import P3Answer, PerceivedObject, PredictedObject, render
 from autodrive_p3.types import KeyObject, Sample
 
-from .test_occupancy import OCC_SCHEMA, box
+from .test_occupancy import box
 
 FUTURE = [(0.0, 2.0 * k) for k in range(1, 7)]
 CAR = KeyObject(label="car", bbox_2d=(10.0, 20.0, 60.0, 80.0), action="stop", distance=10.0)
@@ -34,7 +35,7 @@ def files(tmp_path):
     write_samples([sample(i) for i in range(3)], tmp_path / "samples.parquet")
     behind = [box(step=t, x=0.0, y=-3.0) for t in range(1, 7)]  # a car right behind the ego: hit if standing
     occ = [{"metric_ref": f"tok{i}", "valid": [True] * 6, "boxes": behind} for i in range(3)]
-    pq.write_table(pa.Table.from_pylist(occ, schema=OCC_SCHEMA), tmp_path / "occupancy.parquet")
+    write_occupancy(occ, tmp_path / "occupancy.parquet")
     good_text = render(
         P3Answer("", (PerceivedObject(CAR.bbox_2d, "car"),), "", (PredictedObject(CAR.bbox_2d, "stop"),), "",
                  tuple((1.0, y) for _, y in FUTURE))
@@ -99,5 +100,5 @@ def test_bad_predictions(files, text, error, message):
 
 def test_missing_occupancy_is_named(files):
     (files / "occupancy.parquet").unlink()
-    with pytest.raises(FileNotFoundError, match="occupancy.parquet"):
+    with pytest.raises(StoreError, match="occupancy.parquet: occupancy file not found"):
         score_nuscenes(files / "preds.jsonl", files / "samples.parquet")

@@ -9,6 +9,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
+from autodrive_p3.data.occupancy import write_occupancy
 from autodrive_p3.metrics.occupancy import (
     box_corners,
     keeps,
@@ -17,20 +18,6 @@ from autodrive_p3.metrics.occupancy import (
     rasterize_frame,
 )
 from autodrive_p3.metrics.open_loop import evaluate
-
-BOX_TYPE = pa.struct(
-    [
-        ("step", pa.int32()),
-        ("x", pa.float64()),
-        ("y", pa.float64()),
-        ("yaw", pa.float64()),
-        ("length", pa.float64()),
-        ("width", pa.float64()),
-        ("category", pa.string()),
-        ("seen", pa.bool_()),
-    ]
-)
-OCC_SCHEMA = pa.schema([("metric_ref", pa.string()), ("valid", pa.list_(pa.bool_())), ("boxes", pa.list_(BOX_TYPE))])
 
 
 def box(step=1, x=0.0, y=10.0, yaw=math.pi / 2, length=4.0, width=2.0, category="vehicle.car", seen=True):
@@ -114,13 +101,13 @@ def test_parquet_contract(tmp_path):
         {"metric_ref": "t1", "valid": [True] * 6, "boxes": [box(step=2)]},
         {"metric_ref": "t2", "valid": [True] * 6, "boxes": []},
     ]
-    pq.write_table(pa.Table.from_pylist(rows, schema=OCC_SCHEMA), path)
+    write_occupancy(rows, path)
     occ, valid = load_occupancy(path, ["t2", "t1"], "stp3")
     assert not occ[0].any() and occ[1, 1].any() and valid.all()
     with pytest.raises(KeyError, match="t3"):
         load_occupancy(path, ["t3"], "stp3")
-    pq.write_table(pa.table({"metric_ref": ["x"]}), tmp_path / "bad.parquet")
-    with pytest.raises(ValueError, match="bad.parquet: missing column 'valid'"):
+    pq.write_table(pa.table({"metric_ref": ["x"]}), tmp_path / "bad.parquet")  # not written by write_occupancy
+    with pytest.raises(ValueError, match="bad.parquet: schema '\\(none\\)'"):
         load_occupancy(tmp_path / "bad.parquet", ["x"], "stp3")
 
 
