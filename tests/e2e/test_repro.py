@@ -1,0 +1,79 @@
+"""The whole pipeline: `dvc repro` on the embedded default, in a fresh copy of the repository.
+
+This is the README's `make repro` minus the install: every stage of dvc.yaml runs for real (world -> build_data ->
+cot -> dataset_report, base_model -> sft -> evaluate, grpo), on the shipped params.yaml, with a throwaway MLflow
+store. A second `dvc repro` must then have nothing to do.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _copy_checkout(dst: Path) -> None:
+    """Tracked and untracked-but-not-ignored files, as a clean clone (plus local edits) would have them."""
+    files = subprocess.run(
+        ["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"],
+        cwd=ROOT, capture_output=True, check=True,
+    ).stdout.decode().split("\0")  # fmt: skip
+    for rel in filter(None, files):
+        src = ROOT / rel
+        if src.is_file():
+            (dst / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, dst / rel)
+
+
+@pytest.fixture(scope="module")
+def repro(tmp_path_factory):
+    repo = tmp_path_factory.mktemp("repo")
+    _copy_checkout(repo)
+    env = {
+        **os.environ,
+        "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}",
+        "PYTHONPATH": f"{repo / 'src'}{os.pathsep}{repo}",
+        "MLFLOW_TRACKING_URI": f"sqlite:///{repo}/mlruns/mlflow.db",
+        "OMP_NUM_THREADS": "1",
+    }
+
+    def run(*cmd):
+        return subprocess.run(cmd, cwd=repo, env=env, capture_output=True, text=True)
+
+    for cmd in (
+        ["git", "init", "-q"],
+        ["git", "add", "-A"],
+        ["git", "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "snapshot"],
+    ):
+        assert run(*cmd).returncode == 0
+    first = run(sys.executable, "-m", "dvc", "repro")
+    return repo, run, first
+
+
+@pytest.mark.e2e
+def test_dvc_repro_runs_every_stage(repro):
+    repo, _, first = repro
+    assert first.returncode == 0, first.stdout[-3000:] + first.stderr[-3000:]
+    stages = [line.split("'")[1] for line in first.stdout.splitlines() if line.startswith("Running stage")]
+    assert {"world", "build_data", "cot", "dataset_report", "base_model", "sft", "evaluate", "grpo"} <= set(stages)
+    metrics = json.loads((repo / "reports/evaluate/metrics.json").read_text())
+    assert {"sft", "constant_velocity", "gt"} <= set(metrics)
+    assert {"nuscenes", "navsim"} <= set(metrics["gt"])
+    # the GT trajectory is the sanity upper bound of the open-loop metric
+    assert metrics["gt"]["nuscenes"]["stp3/l2_avg"] < 0.01
+    assert (repo / "reports/dataset_report/dataset_report.md").exists()
+
+
+@pytest.mark.e2e
+def test_second_repro_is_a_no_op(repro):
+    _, run, first = repro
+    assert first.returncode == 0
+    status = run(sys.executable, "-m", "dvc", "status")
+    assert status.returncode == 0 and "up to date" in status.stdout, status.stdout
