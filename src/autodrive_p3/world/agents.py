@@ -181,15 +181,23 @@ def plan_accel(
     near = (fwd > -2.0) & (fwd < 85.0) & (np.abs(side) < 8.0 + 0.5 * np.maximum(fwd, 0.0))
     near[me] = False
     idx = np.flatnonzero(near) if others else np.zeros(0, dtype=int)
+    window = (actor.s - 10.0, actor.s + 100.0)
     if len(idx):
-        poses, vels, dims = world.poses[idx], world.vels[idx], world.dims[idx]
+        # Stage 1: current positions only; keep what is in the corridor or could reach it within 3 s.
+        s_now, d_now = actor.path.project(world.poses[idx, :2], window=window)
+        rel = world.poses[idx, 2] - actor.path.pose(s_now)[:, 2]
+        speed = np.hypot(world.vels[idx, 0], world.vels[idx, 1])
+        _, across = footprint_extent(world.dims[idx, 0], world.dims[idx, 1], rel)
+        reach = speed * np.maximum(np.abs(np.sin(rel)), 0.15) * PREDICT_S[-1]
+        keep = np.abs(d_now) < my_half_w + across + reach + 0.3
+        idx, rel, across = idx[keep], rel[keep], across[keep]
+    if len(idx):
+        # Stage 2: the predicted positions of those.
+        _poses, vels, dims = world.poses[idx], world.vels[idx], world.dims[idx]
         n, m = len(idx), len(PREDICT_S)
-        pts = world.future[idx]
-        s, d = actor.path.project(pts.reshape(-1, 2), window=(actor.s - 10.0, actor.s + 100.0))
+        s, d = actor.path.project(world.future[idx].reshape(-1, 2), window=window)
         s, d = s.reshape(n, m), d.reshape(n, m)
-        path_yaw = actor.path.pose(s[:, 0])[:, 2]
-        rel = poses[:, 2] - path_yaw
-        along, across = footprint_extent(dims[:, 0], dims[:, 1], rel)
+        along, _ = footprint_extent(dims[:, 0], dims[:, 1], rel)
         in_corr = np.abs(d) < (my_half_w + across)[:, None]
         aligned = np.cos(rel) > 0.7
         speed_along = np.hypot(vels[:, 0], vels[:, 1]) * np.cos(rel)

@@ -96,7 +96,7 @@ class Path:
         ab = self.xy[lo + 1 : hi + 1] - a
         ln2 = (ab**2).sum(1)
         ap = pts[:, None, :] - a[None]
-        raw = (ap * ab[None]).sum(-1) / ln2[None]
+        raw = np.einsum("kmi,mi->km", ap, ab) / ln2[None]
         first, last = lo == 0, hi == len(self.xy) - 1
         if len(ab) == 1 and first and last:
             t = raw  # a single segment extrapolates both ways
@@ -108,7 +108,8 @@ class Path:
             if last:
                 t[:, -1] = np.maximum(raw[:, -1], 0.0)
         closest = a[None] + ab[None] * t[..., None]
-        d2 = ((pts[:, None, :] - closest) ** 2).sum(-1)
+        diff = pts[:, None, :] - closest
+        d2 = np.einsum("kmi,kmi->km", diff, diff)
         j = np.argmin(d2, axis=1)
         k = np.arange(len(pts))
         seglen = np.sqrt(ln2[j])
@@ -147,7 +148,7 @@ def strip_polygon(path: Path, left: float, right: float) -> np.ndarray:
     return np.concatenate([path.offset(right).xy, path.offset(left).xy[::-1]])
 
 
-def curvature_path(start: tuple[float, float, float], segments: list[tuple[float, float]], step: float = 0.5) -> Path:
+def curvature_path(start: tuple[float, float, float], segments: list[tuple[float, float]], step: float = 2.0) -> Path:
     """Integrate a piecewise-constant curvature profile ``[(length, kappa), ...]`` from pose ``start``."""
     x, y, yaw = start
     pts = [(x, y)]
@@ -162,7 +163,7 @@ def curvature_path(start: tuple[float, float, float], segments: list[tuple[float
     return Path.from_points(pts)
 
 
-def bezier_path(p0, h0: float, p3, h3: float, step: float = 0.5) -> Path:
+def bezier_path(p0, h0: float, p3, h3: float, step: float = 1.0) -> Path:
     """Cubic Bezier from pose (p0, h0) to (p3, h3): the lane connector shape."""
     p0, p3 = np.asarray(p0, float), np.asarray(p3, float)
     d = 0.45 * float(np.hypot(*(p3 - p0)))

@@ -17,7 +17,8 @@ from autodrive_p3.world.scenario import EGO, Scene
 
 DT = 0.1
 KEYFRAME_EVERY = 5  # 2 Hz key frames on the 10 Hz simulation
-FAR_M = 130.0
+FAR_M = 100.0  # traffic farther from the ego skips interaction checks (nothing there is annotated or scored)
+AGENT_REPLAN_EVERY = 2  # agents re-plan at 5 Hz (a human-like reaction time), the ego at 10 Hz
 
 
 @dataclass
@@ -58,6 +59,7 @@ def simulate(scene: Scene, extra_s: float = 0.0) -> SimLog:
     rear = np.zeros((T, 3))
     ego_v, ego_a, ego_s, yaw_rate, steer = (np.zeros(T) for _ in range(5))
     lights = {k: [] for k in scene.map.lights}
+    held = [0.0] * N
     for k in range(T):
         t = k * DT
         states = {lid: lt.state(t) for lid, lt in scene.map.lights.items()}
@@ -73,10 +75,14 @@ def simulate(scene: Scene, extra_s: float = 0.0) -> SimLog:
         # Traffic far from the ego (beyond anything a camera or a metric case looks at) skips the interaction
         # checks; it still follows its lane, curvature and lights.
         far = np.hypot(*(world.poses[:, :2] - world.poses[0, :2]).T) > FAR_M
+        replan = k % AGENT_REPLAN_EVERY == 0
         accs = [
-            plan_accel(a, i, world, states, vcurves[i], not far[i]) if a.behaviour == "drive" else 0.0
+            plan_accel(a, i, world, states, vcurves[i], not far[i])
+            if a.behaviour == "drive" and (i == 0 or replan)
+            else held[i]
             for i, a in enumerate(actors)
         ]
+        held = accs
         for a, acc in zip(actors, accs, strict=True):
             step_actor(a, acc, t, DT)
         ego_a[k] = ego.a

@@ -112,13 +112,18 @@ def show_navsim(root: Path, split: str, log: str, frame: int, out: Path, scale: 
     return out
 
 
+SAFE_GLOBALS = {
+    *(("builtins", n) for n in ("list", "dict", "tuple", "set", "frozenset", "bytearray", "bytes", "str", "int",
+                                "float", "bool", "complex")),
+    ("numpy.core.multiarray", "_reconstruct"), ("numpy", "ndarray"), ("numpy", "dtype"),
+}  # fmt: skip
+
+
 class _Restricted(pickle.Unpickler):
-    """Builtins and numpy arrays only: what the world writes, and nothing that could run code."""
+    """Plain containers and numpy arrays only: what the world writes, and nothing that could run code."""
 
     def find_class(self, module: str, name: str):
-        if module == "builtins" or (module, name) in {
-            ("numpy.core.multiarray", "_reconstruct"), ("numpy", "ndarray"), ("numpy", "dtype")
-        }:  # fmt: skip
+        if (module, name) in SAFE_GLOBALS:
             return super().find_class(module, name)
         raise pickle.UnpicklingError(f"refusing to load {module}.{name}")
 

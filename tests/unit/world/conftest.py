@@ -1,4 +1,4 @@
-"""A tiny world built once per test session (2 nuScenes scenes, 2 NAVSIM logs, small images)."""
+"""A tiny world built once per test session (2 nuScenes scenes, 2 NAVSIM logs, 14 key frames, 160x90)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from autodrive_p3.config import load_params
 
 def tiny_world_config(repo_root):
     cfg = load_params(repo_root / "params.yaml").world
-    small = {"keyframes": 16, "width": 160, "height": 90}
+    small = {"keyframes": 14, "width": 160, "height": 90}
     return dataclasses.replace(
         cfg,
         nuscenes=dataclasses.replace(cfg.nuscenes, scenes=2, test_fraction=0.5, **small),

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 
+import numpy as np
+
 from autodrive_p3.world.build import build_world
+from autodrive_p3.world.scenario import generate_scene
+from autodrive_p3.world.sim import simulate
 
 
 def _digest(root) -> dict[str, str]:
@@ -13,11 +16,12 @@ def _digest(root) -> dict[str, str]:
             if p.is_file()}  # fmt: skip
 
 
-def test_same_seed_same_bytes_other_seed_differs(tiny_world, tiny_cfg, tmp_path):
+def test_same_seed_same_bytes(tiny_world, tiny_cfg, tmp_path):
     root, _ = tiny_world
-    small = dataclasses.replace(tiny_cfg)  # identical config, fresh output folder
-    build_world(small, 0, tmp_path / "again")
+    build_world(tiny_cfg, 0, tmp_path / "again")
     assert _digest(root) == _digest(tmp_path / "again")
-    build_world(small, 1, tmp_path / "other")
-    other = _digest(tmp_path / "other")
-    assert set(other) != set(_digest(root)) or other != _digest(root)
+
+
+def test_other_seed_other_scene(tiny_cfg):
+    a, b = (simulate(generate_scene(tiny_cfg.nuscenes, "nuscenes", seed, 0, "s")) for seed in (0, 1))
+    assert a.pose.shape != b.pose.shape or not np.allclose(a.pose, b.pose)

@@ -24,12 +24,12 @@ OBJECT_TYPES = {"VEHICLE", "PEDESTRIAN", "BICYCLE", "TRAFFIC_CONE", "BARRIER", "
 
 
 class SafeUnpickler(pickle.Unpickler):
-    """What the data-build reader allows: builtins and numpy arrays, nothing else."""
+    """What a restricted reader allows: plain containers and numpy arrays, nothing else."""
 
     ALLOWED = {("numpy.core.multiarray", "_reconstruct"), ("numpy", "ndarray"), ("numpy", "dtype")}
 
     def find_class(self, module, name):
-        if module == "builtins" or (module, name) in self.ALLOWED:
+        if (module, name) in self.ALLOWED:
             return super().find_class(module, name)
         raise pickle.UnpicklingError(f"refused {module}.{name}")
 
@@ -55,7 +55,7 @@ def cases(tiny_world):
 def test_logs_per_split_load_with_a_restricted_unpickler(logs):
     assert {split for split, _ in logs} == {"trainval", "test"}
     for frames in logs.values():
-        assert isinstance(frames, list) and len(frames) == 16
+        assert isinstance(frames, list) and len(frames) == 14
         for f in frames:
             assert set(f) == FRAME_KEYS
 

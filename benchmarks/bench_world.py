@@ -1,0 +1,85 @@
+"""Benchmark the synthetic world: frames rendered per second and the default world's build time.
+
+    python benchmarks/bench_world.py            # default params.yaml world
+    python benchmarks/bench_world.py --frames 200 --scenes 20
+
+Prints: render throughput per camera kind (nuScenes CAM_FRONT, NAVSIM 3-camera frame), simulation time per
+scene, the default world's build time (both datasets, written to a temporary folder), and the paper-scale
+estimate extrapolated from the per-scene figures (850 scenes x 40 key frames, 1382 logs x 97 frames).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src"))
+
+from autodrive_p3.config import load_params  # noqa: E402
+from autodrive_p3.world.build import PAPER_SIZES, build_world  # noqa: E402
+from autodrive_p3.world.camera import navsim_rig, nuscenes_front  # noqa: E402
+from autodrive_p3.world.render import render  # noqa: E402
+from autodrive_p3.world.scenario import generate_scene  # noqa: E402
+from autodrive_p3.world.sim import objects_at, simulate, static_of  # noqa: E402
+
+
+def bench_source(cfg, source: str, n_scenes: int, n_frames: int) -> dict[str, float]:
+    src = getattr(cfg, source)
+    cams = (
+        [nuscenes_front(src.width, src.height)]
+        if source == "nuscenes"
+        else list(navsim_rig(src.width, src.height).values())
+    )
+    t_sim, scenes = 0.0, []
+    for i in range(n_scenes):
+        t0 = time.perf_counter()
+        scene = generate_scene(src, source, 0, i, f"bench-{i}")
+        log = simulate(scene)
+        t_sim += time.perf_counter() - t0
+        scenes.append((scene, log, static_of(scene)))
+    done, t0 = 0, time.perf_counter()
+    while done < n_frames:
+        scene, log, static = scenes[done % len(scenes)]
+        k = int(log.keyframes[done % len(log.keyframes)])
+        for cam in cams:
+            render(cam, log.ego_rear[k], static, objects_at(scene, log, k), cfg.supersample)
+        done += 1
+    t_render = time.perf_counter() - t0
+    return {"sim_s_per_scene": t_sim / n_scenes, "frames_per_s": n_frames / t_render, "cams": len(cams),
+            "keyframes": src.keyframes}  # fmt: skip
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--frames", type=int, default=100)
+    ap.add_argument("--scenes", type=int, default=6)
+    args = ap.parse_args()
+    cfg = load_params(ROOT / "params.yaml").world
+    res = {}
+    for source in ("nuscenes", "navsim"):
+        r = bench_source(cfg, source, args.scenes, args.frames)
+        res[source] = r
+        src = getattr(cfg, source)
+        images = r["frames_per_s"] * r["cams"]
+        print(f"{source:9s} {src.width}x{src.height} x {r['cams']} cam(s): {r['frames_per_s']:.1f} frames/s "
+              f"({images:.1f} images/s), simulation {r['sim_s_per_scene']:.2f} s/scene")  # fmt: skip
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        m = build_world(cfg, 0, Path(tmp))
+        total = time.perf_counter() - t0
+    print(f"default world build: {total:.1f} s (nuScenes {m['nuscenes_build_s']:.1f} s for {m['nuscenes_frames']:.0f} "
+          f"frames, NAVSIM {m['navsim_build_s']:.1f} s for {m['navsim_frames']:.0f} frames, "
+          f"{m['navsim_metric_cases']:.0f} metric cases)")  # fmt: skip
+    for source in ("nuscenes", "navsim"):
+        r, size = res[source], PAPER_SIZES[source]
+        scale = size["keyframes"] / getattr(cfg, source).keyframes
+        est = size["scenes"] * (r["sim_s_per_scene"] * scale + size["keyframes"] / r["frames_per_s"])
+        print(f"paper-scale {source} estimate (one process, no writing): {est / 60:.0f} min")
+
+
+if __name__ == "__main__":
+    main()
