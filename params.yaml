@@ -28,11 +28,11 @@ world:
     lanes_min: 1          # lanes per direction
     lanes_max: 2
     speed_limit: [8.0, 14.0]  # m/s
-    traffic_density: 1.0  # moving vehicles per 100 m of lane
+    traffic_density: 1.5  # moving vehicles per 100 m of lane
     parked_density: 3.0   # parked cars per 100 m of shoulder
-    pedestrian_density: 2.0  # pedestrians per 100 m of sidewalk
-    cyclist_rate: 0.15    # probability of a cyclist / motorcyclist ahead in the ego lane
-    command_mix: {left: 0.1, right: 0.1, stop: 0.4, straight: 0.4}  # ego intention per scene, tuned so frame commands land near the appendix
+    pedestrian_density: 2.5  # pedestrians per 100 m of sidewalk
+    cyclist_rate: 0.2     # probability of a cyclist / motorcyclist ahead in the ego lane
+    command_mix: {left: 0.07, right: 0.08, stop: 0.27, straight: 0.58}  # ego intention per scene, tuned so frame commands land near the appendix
     test_fraction: 0.25   # share of scenes in the devkit val split
   navsim:
     scenes: 4             # logs; each frame with 3 s of history and 5 s of future is a scene token (metric case)
@@ -42,9 +42,9 @@ world:
     lanes_min: 2
     lanes_max: 3
     speed_limit: [10.0, 15.0]
-    traffic_density: 4.0
+    traffic_density: 4.5
     parked_density: 5.0
     pedestrian_density: 3.0
     cyclist_rate: 0.5
-    command_mix: {left: 0.4, right: 0.16, stop: 0.04, straight: 0.4}
+    command_mix: {left: 0.4, right: 0.24, stop: 0.06, straight: 0.3}  # tuned like nuScenes' (NAVSIM appendix)
     test_fraction: 0.25   # share of logs under navsim_logs/test (the rest: trainval)

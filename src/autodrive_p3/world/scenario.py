@@ -65,19 +65,21 @@ def _pick(rng: np.random.Generator, mix: dict[str, float]) -> str:
 
 
 def intention_of(mix: dict[str, float], index: int) -> str:
-    """The intention of scene ``index``: a deterministic sequence whose running shares follow ``mix`` as closely
-    as possible (largest remainder), so even a handful of scenes covers every intention with weight.
+    """The intention of scene ``index``: first one scene of every intention with weight (heaviest first), then a
+    deterministic sequence whose running shares follow ``mix`` as closely as possible (largest remainder), so even
+    a handful of scenes covers every intention.
 
-    >>> [intention_of({"left": 0.1, "right": 0.1, "stop": 0.4, "straight": 0.4}, i) for i in range(6)]
-    ['stop', 'straight', 'left', 'stop', 'straight', 'right']
+    >>> [intention_of({"left": 0.1, "right": 0.1, "stop": 0.3, "straight": 0.5}, i) for i in range(6)]
+    ['straight', 'stop', 'left', 'right', 'straight', 'straight']
     """
     keys = sorted(mix)
     w = np.array([mix[k] for k in keys], dtype=float)
     w = w / w.sum()
+    first = [int(i) for i in np.argsort(-w, kind="stable") if w[i] > 0]
     counts = np.zeros(len(keys))
     pick = 0
     for i in range(index + 1):
-        pick = int(np.argmax(w * (i + 1) - counts))
+        pick = first[i] if i < len(first) else int(np.argmax(w * (i + 1) - counts))
         counts[pick] += 1
     return keys[pick]
 
