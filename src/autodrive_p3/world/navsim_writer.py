@@ -167,7 +167,7 @@ def metric_case(scene: Scene, log: SimLog, k: int, tok: str, log_name: str, time
     route_rbs = {scene.map.lanes[lid].roadblock for lid in scene.route}
     route_lanes = [lid for lid, ln in scene.map.lanes.items() if ln.roadblock in route_rbs]
     path = scene.ego.path
-    s = np.r_[np.arange(0.0, path.length, 1.0), path.length]
+    s = np.r_[np.arange(0.0, path.length - 0.5, 1.0), path.length]  # 1 m apart, no near-duplicate last point
     centerline = np.round(path.pose(s), 4).tolist()
     objects = []
     steps = np.arange(51)
