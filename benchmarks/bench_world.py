@@ -2,6 +2,7 @@
 
     python benchmarks/bench_world.py            # default params.yaml world
     python benchmarks/bench_world.py --frames 200 --scenes 20
+    python benchmarks/bench_world.py --mix 80   # + command / key-object proxies over 80 scenes per source
 
 Prints: render throughput per camera kind (nuScenes CAM_FRONT, NAVSIM 3-camera frame), simulation time per
 scene, the default world's build time (both datasets, written to a temporary folder), and the paper-scale
@@ -25,6 +26,7 @@ from autodrive_p3.world.camera import navsim_rig, nuscenes_front  # noqa: E402
 from autodrive_p3.world.render import render  # noqa: E402
 from autodrive_p3.world.scenario import generate_scene  # noqa: E402
 from autodrive_p3.world.sim import objects_at, simulate, static_of  # noqa: E402
+from autodrive_p3.world.stats import scene_stats, summarise  # noqa: E402
 
 
 def bench_source(cfg, source: str, n_scenes: int, n_frames: int) -> dict[str, float]:
@@ -53,12 +55,31 @@ def bench_source(cfg, source: str, n_scenes: int, n_frames: int) -> dict[str, fl
             "keyframes": src.keyframes}  # fmt: skip
 
 
+def mix(cfg, source: str, n: int) -> dict[str, float]:
+    """Frame command shares and key objects per frame (world/stats.py proxies) over ``n`` scenes of ``source``."""
+    src = getattr(cfg, source)
+    cams = (
+        [nuscenes_front(src.width, src.height)]
+        if source == "nuscenes"
+        else list(navsim_rig(src.width, src.height).values())
+    )
+    stats = [scene_stats(simulate(generate_scene(src, source, 0, i, f"mix-{i}")), cams, source) for i in range(n)]
+    return summarise(source, stats)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=100)
     ap.add_argument("--scenes", type=int, default=6)
+    ap.add_argument("--mix", type=int, default=0, help="scenes per source for the mix proxies (0: skip)")
     args = ap.parse_args()
     cfg = load_params(ROOT / "params.yaml").world
+    if args.mix:
+        for source in ("nuscenes", "navsim"):
+            print(
+                f"mix over {args.mix} {source} scenes:",
+                {k: round(v, 3) for k, v in mix(cfg, source, args.mix).items()},
+            )
     res = {}
     for source in ("nuscenes", "navsim"):
         r = bench_source(cfg, source, args.scenes, args.frames)
