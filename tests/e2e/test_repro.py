@@ -75,5 +75,7 @@ def test_dvc_repro_runs_every_stage(repro):
 def test_second_repro_is_a_no_op(repro):
     _, run, first = repro
     assert first.returncode == 0
-    status = run(sys.executable, "-m", "dvc", "status")
-    assert status.returncode == 0 and "up to date" in status.stdout, status.stdout
+    # (`dvc status` would also list the on-demand ablations of ablations/dvc.yaml, which repro does not run)
+    second = run(sys.executable, "-m", "dvc", "repro")
+    assert second.returncode == 0, second.stderr[-3000:]
+    assert "Running stage" not in second.stdout, second.stdout[-3000:]
