@@ -14,6 +14,7 @@ regularised least-squares fits use ``np.linalg.solve`` on the (positive definite
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 
@@ -106,6 +107,29 @@ def _cumsum0(x: np.ndarray) -> np.ndarray:
     return out
 
 
+def jerk_regulariser(m: int) -> np.ndarray:
+    """The (m - 2, m) "jerk" matrix of navsim's velocity fit over the unknowns [v0, a_1..a_{m-1}], AS navsim builds it.
+
+    navsim's ``_make_banded_difference_matrix`` writes the +1 band first and then the -1 band over the columns it
+    shares with it, so every row but the last is -a_j alone (a ridge penalty on the accelerations) and only the last
+    row is a difference a_{m-1} - a_{m-2}. nuPlan's own tracker builds the true banded matrix; NAVSIM scores with the
+    batch one, and so do we (measured: up to 0.9 m/s of fitted speed and 0.2 m of simulated position otherwise).
+
+    >>> jerk_regulariser(5)[:, 1:].tolist()
+    [[-1.0, 0.0, 0.0, 0.0], [0.0, -1.0, 0.0, 0.0], [0.0, 0.0, -1.0, 1.0]]
+    """
+    r = np.zeros((m - 2, m))
+    r[:, 1:-1] -= np.eye(m - 2)
+    r[-1, -1] = 1.0
+    return r
+
+
+@lru_cache(maxsize=8)
+def _jerk_gram(m: int) -> np.ndarray:
+    r = jerk_regulariser(m)
+    return r.T @ r
+
+
 def _fit_profiles(poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Velocity and curvature profiles (B, 40) fitted to (B, 41, 3) poses by regularised least squares."""
     b, n, _ = poses.shape
@@ -119,10 +143,7 @@ def _fit_profiles(poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     lower = np.tril(np.ones((m, m)))
     lower[:, 0] = 1.0 / DT
     a_mat = direction[..., None] * np.repeat(lower, 2, axis=0)[None] * DT**2  # (B, 2m, m)
-    diff = np.zeros((m - 2, m))
-    diff[:, 1:-1] -= np.eye(m - 2)
-    diff[:, 2:] += np.eye(m - 2)
-    normal = np.einsum("bki,bkj->bij", a_mat, a_mat) + JERK_PENALTY * (diff.T @ diff)
+    normal = np.einsum("bki,bkj->bij", a_mat, a_mat) + JERK_PENALTY * _jerk_gram(m)
     rhs = np.einsum("bki,bk->bi", a_mat, dxy.reshape(b, 2 * m))
     sol = np.linalg.solve(normal, rhs[..., None])[..., 0]
     velocity = sol[:, :1] + _cumsum0(sol[:, 1:] * DT)  # (B, m)

@@ -363,11 +363,22 @@ def test_profile_fit_matches_pseudo_inverse():
             a[r, 0] = f(poses[0, i, 2]) * sim.DT
             a[r, 1 : i + 1] = f(poses[0, i, 2]) * sim.DT**2
     r_mat = np.zeros((m - 2, m))
-    for i in range(m - 2):
-        r_mat[i, i + 1], r_mat[i, i + 2] = -1, 1
+    for i in range(m - 2):  # navsim's banded matrix: the -1 band overwrites the +1 band except in the last row
+        r_mat[i, i + 1] = -1
+    r_mat[-1, -1] = 1
     x = np.linalg.pinv(a.T @ a + sim.JERK_PENALTY * r_mat.T @ r_mat) @ a.T @ d
     np.testing.assert_allclose(vel[0], x[0] + np.concatenate([[0], np.cumsum(x[1:] * sim.DT)]), atol=1e-8)
     assert np.isfinite(curv).all()
+
+
+def test_profile_fit_matches_navsim_on_a_sharp_turn():
+    # values printed by navsim's get_velocity_curvature_profiles_with_derivatives_from_poses on these 41 poses (the
+    # textbook jerk matrix gives v0 = 1.11 here: navsim's fit is a ridge on the accelerations, see jerk_regulariser)
+    rel = np.array([[0.475 * k, 3.34 * k, 1.43] for k in range(1, 9)])  # heading jumps to 1.43 rad in 0.5 s
+    vel, curv = sim._fit_profiles(sim.interpolate_poses(np.zeros(11), rel[None]))
+    assert vel[0, 0] == pytest.approx(1.9807295673378817, abs=1e-9)
+    assert vel[0, -1] == pytest.approx(6.747213488606531, abs=1e-9)
+    assert curv[0, 0] == pytest.approx(0.633007065583201, abs=1e-9)
 
 
 def test_simulation_tracks_a_constant_speed_reference():
