@@ -14,6 +14,9 @@ as read-only once scored, or pass a new dict). ``score_dataset`` adds v2's two-f
 (EC) between consecutive frames of a log and ``aggregate`` gives the dataset means.
 
 Candidate poses: float (8, 3) [x, y, heading], x forward, y left, relative to the rear axle at t0, 0.5 s apart.
+
+Cross-checked against the real navsim scorer (v1.1 and main, every sub-metric, the human filter and EC equal on
+2,201 trajectories): docs/pdms.md, ``benchmarks/crosscheck_pdms.py``.
 """
 
 from __future__ import annotations
