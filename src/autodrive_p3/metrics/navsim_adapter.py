@@ -18,7 +18,9 @@ What is carried over, and the approximations this schema implies (documented, no
 * red lights: the ``red_light_<lane connector id>`` polygons of the v2 observation, per step.
 * pdm_reference: the PDM-Closed trajectory sampled at 0.5 s and made relative to the rear axle. navsim samples it
   directly at 0.1 s; this schema re-interpolates 8 poses like a candidate (the project's stated convention), so the
-  reference's simulated states, and hence EP normalisation, can differ slightly from navsim's.
+  reference's simulated states, and hence EP normalisation, can differ slightly from navsim's (measured with a
+  smooth 0.1 s PDM trajectory: EP max |d| 0.0012, score 5e-4, other sub-metrics equal; docs/pdms.md). Checked
+  against navsim v1.1 and main caches built from synthetic cases: the adapted cases score exactly as navsim.
 * human_trajectory / past_human: from the v2 cache (for a v1.1 cache, or a synthetic scene without a human
   trajectory, the PDM reference and the current state stand in; only v2's human filter and HC read them).
 """
