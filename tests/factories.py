@@ -96,25 +96,10 @@ def straight_case(token: str, speed: float) -> dict:
 
 
 def write_occupancy(path: Path, records: list[dict]) -> None:
-    """occupancy.parquet rows ``{metric_ref, valid, boxes}`` (the P3-03 -> P3-05 contract)."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
+    """occupancy.parquet rows ``{metric_ref, valid, boxes}``, through the data package's writer (P3-03 contract)."""
+    from autodrive_p3.data.occupancy import write_occupancy as write_rows
 
-    box = pa.struct(
-        [
-            ("step", pa.int32()),
-            ("x", pa.float64()),
-            ("y", pa.float64()),
-            ("yaw", pa.float64()),
-            ("length", pa.float64()),
-            ("width", pa.float64()),
-            ("category", pa.string()),
-            ("seen", pa.bool_()),
-        ]
-    )
-    schema = pa.schema([("metric_ref", pa.string()), ("valid", pa.list_(pa.bool_())), ("boxes", pa.list_(box))])
-    path.parent.mkdir(parents=True, exist_ok=True)
-    pq.write_table(pa.Table.from_pylist(records, schema=schema), path)
+    write_rows(records, path)
 
 
 def write_eval_fixture(root: Path) -> None:
