@@ -114,6 +114,7 @@ stages:
       - src/autodrive_p3/rewards
       - ${common.models_dir}/base
       - ${common.models_dir}/sft
+      - ${common.models_dir}/grpo/${grpo.variant}
       - ${common.data_dir}/p3/nuscenes/samples.parquet
       - ${common.data_dir}/p3/nuscenes/occupancy.parquet
       - ${common.data_dir}/p3/navsim/samples.parquet

@@ -137,7 +137,7 @@ sft:
     dataloader_num_workers: 0
 
 evaluate:
-  models: [base, sft, constant_velocity, ego_mlp, gt]  # folders under models_dir, or the baselines
+  models: [base, sft, grpo/p3, constant_velocity, ego_mlp, gt]  # folders under models_dir (grpo/<grpo.variant>), or the baselines
   benchmarks: [nuscenes, navsim]
   mode: fast              # prompt variant given to the models (the SFT mode)
   max_samples: 0          # per benchmark; 0 = the whole test split
