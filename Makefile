@@ -55,7 +55,7 @@ bench: setup
 	for b in benchmarks/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
 
 mlflow-ui: setup
-	$(BIN)/mlflow ui --host 127.0.0.1 --port 5000 --backend-store-uri "$$($(BIN)/python -m autodrive_p3.tracking)"
+	$(BIN)/mlflow ui --host 127.0.0.1 --port 5000 --workers 1 --backend-store-uri "$$($(BIN)/python -m autodrive_p3.tracking)"
 
 prefect-ui: setup
 	$(BIN)/prefect server start --host 127.0.0.1 --port 4200
