@@ -47,13 +47,9 @@ def _samples(params: Params, split: str, limit: int) -> list:
 def _metric_cases(params: Params) -> dict[str, dict] | None:
     if "navsim" not in params.grpo.sources:
         return None
-    from autodrive_p3.rewards import load_metric_cases
+    from autodrive_p3.metrics.metric_case import read_cases_folder
 
-    folder = Path(params.common.data_dir) / params.evaluate.navsim_cases  # the cases evaluation scores against
-    files = sorted(folder.glob("*.jsonl"))
-    if not files:
-        raise FileNotFoundError(f"{folder}: no metric cases (*.jsonl) for the NAVSIM PDMS reward")
-    return {k: v for f in files for k, v in load_metric_cases(f).items()}
+    return read_cases_folder(Path(params.common.data_dir) / params.evaluate.navsim_cases)  # what evaluation scores
 
 
 def _held_out(trainer, prefix: str) -> dict[str, float]:

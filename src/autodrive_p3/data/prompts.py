@@ -41,6 +41,7 @@ from typing import Any, Literal
 from PIL import Image
 from transformers.video_utils import VideoMetadata
 
+from autodrive_p3.policy.parse import TAGS
 from autodrive_p3.types import Sample
 
 Mode = Literal["detailed", "fast"]
@@ -50,14 +51,7 @@ PATCH = 14
 MERGE = 2
 TEMPORAL_PATCH = 2
 
-TAGS = (
-    "think_perception",
-    "answer_perception",
-    "think_prediction",
-    "answer_prediction",
-    "think_planning",
-    "answer_planning",
-)
+
 
 # The paper's prompt, sentence by sentence (appendix "Prompts"); "You current" is the paper's wording.
 _INTRO = (

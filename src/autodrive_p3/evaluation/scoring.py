@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from autodrive_p3.evaluation.baselines import constant_velocity
+from autodrive_p3.metrics.metric_case import read_cases_folder  # noqa: F401  (stages import it from here)
 from autodrive_p3.policy.generate import Generation
 from autodrive_p3.types import HORIZON, Sample
 
@@ -134,13 +135,3 @@ def navsim_metrics(
         for row in scored:
             per[row["token"]][name] = float(row["score"])
     return out, [per[s.metric_ref] for s in samples]
-
-
-def read_cases_folder(folder: str | Path) -> dict[str, dict]:
-    """``token -> case`` from every ``*.jsonl`` file of a metric-case folder (validated by ``metric_case``)."""
-    from autodrive_p3.metrics.metric_case import read_cases
-
-    files = sorted(Path(folder).glob("*.jsonl"))
-    if not files:
-        raise FileNotFoundError(f"{folder}: no metric-case *.jsonl files")
-    return {c["token"]: c for f in files for c in read_cases(f)}

@@ -216,3 +216,11 @@ def read_cases(path: str | Path) -> list[dict]:
             except (json.JSONDecodeError, MetricCaseError) as e:
                 raise MetricCaseError(f"{path}:{lineno}: {e}") from None
     return cases
+
+
+def read_cases_folder(folder: str | Path) -> dict[str, dict]:
+    """``token -> case`` from every ``*.jsonl`` file of a metric-case folder, each case validated."""
+    files = sorted(Path(folder).glob("*.jsonl"))
+    if not files:
+        raise FileNotFoundError(f"{folder}: no metric-case *.jsonl files")
+    return {c["token"]: c for f in files for c in read_cases(f)}

@@ -26,7 +26,6 @@ Example:
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -192,20 +191,10 @@ def answer_to_navsim_poses(points: Sequence[Sequence[float]]) -> np.ndarray:
 
 
 def load_metric_cases(path: str | Path) -> dict[str, dict[str, Any]]:
-    """``token -> metric case`` from a ``p3-metric-case/1`` JSONL file (one case per line)."""
-    cases = {}
-    with Path(path).open() as f:
-        for lineno, line in enumerate(f, 1):
-            if not line.strip():
-                continue
-            try:
-                case = json.loads(line)
-            except json.JSONDecodeError as e:
-                raise ValueError(f"{path}:{lineno}: not valid JSON: {e.msg}") from None
-            if "token" not in case:
-                raise ValueError(f"{path}:{lineno}: metric case without a 'token' field")
-            cases[case["token"]] = case
-    return cases
+    """``token -> metric case`` from a ``p3-metric-case/1`` JSONL file, each case validated (errors name file:line)."""
+    from autodrive_p3.metrics.metric_case import read_cases
+
+    return {case["token"]: case for case in read_cases(path)}
 
 
 def _default_scorer(case: dict, poses: np.ndarray, version: str, human_penalty_filter: bool) -> dict:

@@ -229,10 +229,12 @@ def test_answer_to_navsim_poses(points, poses):
 
 
 def test_load_metric_cases(tmp_path):
+    from tests.unit.metrics.pdms_scenes import base_case
+
     path = tmp_path / "cases.jsonl"
-    path.write_text('{"token": "a", "schema": "p3-metric-case/1"}\n\n{"token": "b"}\n')
+    path.write_text(json.dumps(base_case(token="a")) + "\n\n" + json.dumps(base_case(token="b")) + "\n")
     assert sorted(load_metric_cases(path)) == ["a", "b"]
-    path.write_text('{"token": "a"}\n{oops\n')
+    path.write_text(json.dumps(base_case(token="a")) + '\n{"token": "b"}\n')  # the second case is incomplete
     with pytest.raises(ValueError, match="cases.jsonl:2"):
         load_metric_cases(path)
 
