@@ -99,6 +99,7 @@ model:
   base: tiny              # "tiny": build the tiny random Qwen2.5-VL below; else a local Qwen2.5-VL-3B-Instruct folder
   tiny:                   # sizes of the tiny model (embedded default only; ignored for a local folder)
     vocab_size: 2048      # upper bound of the BPE vocabulary trained on the training prompts + answers
+    bpe_min_frequency: 2  # byte pairs seen once are not merged (no one-off number tokens)
     hidden_size: 128      # language model width
     intermediate_size: 256  # language model MLP width
     num_hidden_layers: 4  # language model depth (2 x 64 wide learnt the answer format far slower)
@@ -144,7 +145,7 @@ evaluate:
   navsim_cases: world/navsim/metric_cases  # p3-metric-case/1 JSONL folder, relative to common.data_dir (or absolute)
   generation:
     backend: hf           # hf: in-process generate; openai: a vLLM server (infra/vllm/serve.sh infer MODEL)
-    max_new_tokens: 256   # a fast-mode answer is ~150-250 tokens with the tiny tokenizer
+    max_new_tokens: 0     # 0 = derived: longest train answer in the model's tokenizer + 25 % (policy/budget.py)
     temperature: 0.0      # greedy
     top_p: 1.0
     batch_size: 8         # hf: prompts per generate call
@@ -211,7 +212,7 @@ grpo:
     scale_rewards: group  # advantage = (R - group mean) / group std (the paper's algorithm)
     num_generations: 8    # group size (paper 8)
     temperature: 1.0      # rollout sampling temperature
-    max_completion_length: 256  # a fast-mode answer is ~150-250 tiny-tokenizer tokens; paper profile: 1024
+    max_completion_length: 0  # 0 = derived like evaluate.generation.max_new_tokens (stage-resolved); paper: 1024
     per_device_train_batch_size: 8  # completions per device and step (1 prompt x 8 here; paper: 256 prompts/step)
     gradient_accumulation_steps: 1
     num_train_epochs: 1

@@ -30,11 +30,11 @@ from autodrive_p3.tracking import start_run
 
 
 def corpus(params: Params) -> list[str]:
-    """Training prompts and targets in both modes: what the tokenizer will see most."""
+    """Training prompts and targets in both modes, each its own text (in a conversation special tokens part them)."""
     texts = []
     for source in params.sft.sources:
         for s in read_split(params.common.data_dir, source, "train", "fast"):
-            texts += [prompt_text(s, m) + target_text(s, m) for m in MODES]
+            texts += [t for m in MODES for t in (prompt_text(s, m), target_text(s, m))]
     if not texts:
         raise ValueError(f"no train samples in {params.common.data_dir}/p3/{{{','.join(params.sft.sources)}}}")
     return texts

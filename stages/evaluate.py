@@ -14,6 +14,7 @@ Run:    python -m stages.evaluate
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import time
@@ -32,6 +33,7 @@ from autodrive_p3.evaluation.scoring import (
     score_answers,
     summary,
 )
+from autodrive_p3.policy.budget import resolve_budget
 from autodrive_p3.policy.generate import make_backend
 from autodrive_p3.tracking import start_run
 
@@ -46,7 +48,21 @@ def make_policy(name: str, params: Params):
         return BaselinePolicy(name, mlps)
     if name in BASELINES:
         return BaselinePolicy(name)
-    return make_backend(cfg.generation, Path(common.models_dir) / name)
+    folder = Path(common.models_dir) / name
+    return make_backend(generation_config(params, folder), folder)
+
+
+def generation_config(params: Params, folder: Path):
+    """``evaluate.generation`` with ``max_new_tokens: 0`` resolved from the train answers in ``folder``'s tokenizer."""
+    cfg, common = params.evaluate, params.common
+    if cfg.generation.max_new_tokens > 0:
+        return cfg.generation
+    from transformers import AutoTokenizer
+
+    tokenizer = AutoTokenizer.from_pretrained(folder)
+    train = [s for b in cfg.benchmarks for s in read_split(common.data_dir, b, "train", cfg.mode)]
+    budget = resolve_budget(0, tokenizer, train, cfg.mode)
+    return dataclasses.replace(cfg.generation, max_new_tokens=budget)
 
 
 def _json_safe(d: dict) -> dict:
@@ -69,6 +85,8 @@ def main(params: Params) -> dict[str, float]:
             t0 = time.perf_counter()
             policy = make_policy(name, params)
             results[name] = {}
+            if hasattr(policy, "cfg"):  # a model: the generation budget it ran with
+                results[name]["max_new_tokens"] = policy.cfg.max_new_tokens
             for bench, samples in tests.items():
                 generations = policy.generate(samples, cfg.mode)
                 rows = score_answers(samples, generations, policy.perceives)

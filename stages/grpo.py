@@ -113,6 +113,7 @@ def main(params: Params, variant: str | None = None) -> dict[str, float]:
             weights,
             eval_dataset=Dataset.from_list(held) if held else None,
             callbacks=[curves],
+            budget_samples=_samples(params, "train", 0),  # the whole train split sets a derived completion budget
         )
         before_file = ckpt / "held_out_before.json"  # measured once per fingerprint, kept across resumes
         if resume and before_file.is_file():
@@ -133,6 +134,7 @@ def main(params: Params, variant: str | None = None) -> dict[str, float]:
             "resumed_from_step": float(metrics_step(resume)) if resume else 0.0,
             "samples": float(len(train)),
             "reference_model": float(trainer.ref_model is not None),
+            "max_completion_length": float(trainer.args.max_completion_length),
             "collapsed": float(detector.step is not None),
             "collapse_step": float(-1 if detector.step is None else detector.step),
             **{f"last/{k}": val for k, val in (rows[-1] if rows else {}).items() if k != "step"},

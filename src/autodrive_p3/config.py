@@ -207,6 +207,7 @@ class TinyModelConfig:
     """Sizes of the embedded default's tiny Qwen2.5-VL (random weights); see :mod:`autodrive_p3.policy.tiny`."""
 
     vocab_size: int  # upper bound of the BPE vocabulary trained on the prompts and answers
+    bpe_min_frequency: int  # a byte pair seen fewer times in the corpus is never merged
     hidden_size: int
     intermediate_size: int
     num_hidden_layers: int
@@ -222,6 +223,8 @@ class TinyModelConfig:
     def __post_init__(self) -> None:
         if self.vocab_size < 300:
             raise ValueError(f"vocab_size must be >= 300 (256 bytes + special tokens), got {self.vocab_size}")
+        if self.bpe_min_frequency < 1:
+            raise ValueError(f"bpe_min_frequency must be >= 1, got {self.bpe_min_frequency}")
         if self.hidden_size % self.num_attention_heads:
             raise ValueError("hidden_size must be divisible by num_attention_heads")
         if (self.hidden_size // self.num_attention_heads) % 8:
@@ -336,7 +339,7 @@ class GenerationConfig:
     """How a policy answers: backend, sampling (greedy when temperature is 0), batching / concurrency."""
 
     backend: Literal["hf", "openai"]  # hf: transformers generate in process; openai: a vLLM server over HTTP
-    max_new_tokens: int
+    max_new_tokens: int  # 0 = derived: longest train answer in the model's tokenizer + 25 % (policy/budget.py)
     temperature: float  # 0 = greedy
     top_p: float
     batch_size: int  # hf: prompts per generate call
@@ -346,8 +349,8 @@ class GenerationConfig:
     timeout_s: float  # openai: per request
 
     def __post_init__(self) -> None:
-        if self.max_new_tokens < 1 or self.batch_size < 1 or self.concurrency < 1:
-            raise ValueError("max_new_tokens, batch_size and concurrency must be >= 1")
+        if self.max_new_tokens < 0 or self.batch_size < 1 or self.concurrency < 1:
+            raise ValueError("max_new_tokens must be >= 0 (0 = derived), batch_size and concurrency >= 1")
         if self.temperature < 0 or not 0 < self.top_p <= 1:
             raise ValueError("temperature must be >= 0 and top_p in (0, 1]")
         if self.timeout_s <= 0:

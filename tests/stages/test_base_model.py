@@ -18,7 +18,7 @@ def test_tiny_base_model(tmp_path, monkeypatch):
     metrics = base_model.main(params)
     model, processor = load_policy(tmp_path / "models" / "base")
     assert metrics["parameters"] == sum(p.numel() for p in model.parameters())
-    assert metrics["corpus_texts"] == 2 * 2 * 4  # 2 sources x 4 train samples x 2 modes
+    assert metrics["corpus_texts"] == 2 * 2 * 4 * 2  # 2 sources x 4 train samples x 2 modes x (prompt, target)
     assert json.loads((tmp_path / "reports" / "base_model" / "metrics.json").read_text()) == pytest.approx(metrics)
 
 

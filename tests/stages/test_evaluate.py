@@ -40,3 +40,21 @@ def test_evaluate_stage(tmp_path, monkeypatch):
     assert len(preds) == 2 and all(r["parsed"] for r in preds) and "pdms_v1" in preds[0]
     per_model = json.loads((tmp_path / "reports/evaluate/base/nuscenes/metrics.json").read_text())
     assert per_model == report["base"]["nuscenes"]
+
+
+def test_zero_max_new_tokens_is_derived_from_the_train_answers(tmp_path, monkeypatch):
+    from autodrive_p3.data.sources import read_split
+    from autodrive_p3.policy.budget import sample_budget
+    from autodrive_p3.policy.model import load_policy
+
+    params = tmp_params(tmp_path, monkeypatch)
+    write_fixture(tmp_path, n_train=3, n_test=2)
+    base_model.main(params)
+    folder = tmp_path / params.common.models_dir / "base"
+    gen = dataclasses.replace(params.evaluate.generation, max_new_tokens=0)
+    params = dataclasses.replace(params, evaluate=dataclasses.replace(params.evaluate, generation=gen))
+    train = [s for b in params.evaluate.benchmarks for s in read_split(params.common.data_dir, b, "train", "fast")]
+    expected = sample_budget(load_policy(folder)[1].tokenizer, train, "fast")
+    assert evaluate.generation_config(params, folder).max_new_tokens == expected > 16
+    fixed = dataclasses.replace(params.evaluate, generation=dataclasses.replace(gen, max_new_tokens=5))
+    assert evaluate.generation_config(dataclasses.replace(params, evaluate=fixed), folder).max_new_tokens == 5

@@ -2,7 +2,8 @@
 
 Everything is the real thing at toy size: a :class:`~transformers.Qwen2_5_VLConfig` whose sizes come from
 ``params.yaml: model.tiny``, a byte-level BPE tokenizer trained with ``tokenizers`` on the training prompts and
-answers (Qwen's pre-tokenizer, special tokens and chat format), and the real Qwen2.5-VL image / video processors.
+answers (Qwen's special tokens and chat format, a pre-tokenizer of its own, below), and the real Qwen2.5-VL image /
+video processors.
 The result is saved as an ordinary Hugging Face folder (safetensors) that ``AutoProcessor`` and
 ``AutoModelForImageTextToText`` load like any checkpoint, so every later stage runs the code path it would run on
 Qwen2.5-VL-3B-Instruct.
@@ -30,10 +31,10 @@ import torch
 from tokenizers import Regex, Tokenizer, decoders, normalizers, pre_tokenizers, trainers
 from tokenizers.models import BPE
 from transformers import (
+    PreTrainedTokenizerFast,
     Qwen2_5_VLConfig,
     Qwen2_5_VLForConditionalGeneration,
     Qwen2_5_VLProcessor,
-    Qwen2Tokenizer,
     Qwen2VLImageProcessor,
     Qwen2VLVideoProcessor,
 )
@@ -58,11 +59,16 @@ SPECIAL_TOKENS = (
     "<|video_pad|>",
 )
 
-# Qwen2's pre-tokenizer split (digits one by one, words with a leading non-letter, whitespace runs).
-_SPLIT = (
-    r"""(?i:'s|'t|'re|'ve|'m|'ll|'d)|[^\r\n\p{L}\p{N}]?\p{L}+|\p{N}"""
-    r"""| ?[^\s\p{L}\p{N}]+[\r\n]*|\s*[\r\n]+|\s+(?!\S)|\s+"""
-)
+# Pre-tokenizer split: runs of up to 3 digits, every other run up to a digit or a line break, line breaks.
+# Qwen2's own split (one digit at a time, words, punctuation and spaces apart) lets BPE merge nothing across the
+# answers' JSON punctuation and nothing inside a number: on the embedded default it stopped at 551 tokens with
+# fast-mode answers of 102-290 (nuScenes) / 239-376 (NAVSIM) tokens. With this split, '], "label": "' or
+# '<answer_planning>[[' become single tokens and numbers are 3-digit chunks (as in GPT-4's and Llama 3's
+# pre-tokenizers): answers are about half as long (docs/policy-sft-evaluate.md). Line breaks stay apart so an
+# answer tokenizes the same alone as after "<|im_start|>assistant\n" (the SFT collator checks it).
+# The folder's tokenizer is a plain fast tokenizer (tokenizer.json as trained): transformers 5's Qwen2Tokenizer
+# rebuilds Qwen's own split from vocab + merges when it loads, which would not match the merges learnt here.
+_SPLIT = r"\p{N}{1,3}|[^\p{N}\r\n]+|[\r\n]+"
 
 DEFAULT_SYSTEM = "You are a helpful assistant."
 
@@ -93,11 +99,12 @@ CHAT_TEMPLATE = (
 )
 
 
-def train_tokenizer(texts: Iterable[str], vocab_size: int) -> Qwen2Tokenizer:
+def train_tokenizer(texts: Iterable[str], vocab_size: int, min_frequency: int = 2) -> PreTrainedTokenizerFast:
     """Byte-level BPE trained on ``texts`` with Qwen's special tokens; eos = ``<|im_end|>``, pad = ``<|endoftext|>``.
 
-    ``vocab_size`` is an upper bound: a small corpus yields fewer merges. Every byte is in the base alphabet, so
-    any text round-trips.
+    ``vocab_size`` is an upper bound: a small corpus yields fewer merges; a pair seen fewer than ``min_frequency``
+    times is never merged (no tokens for one-off numbers). Every byte is in the base alphabet, so any text
+    round-trips. Training is deterministic for the same texts.
     """
     tok = Tokenizer(BPE())
     tok.normalizer = normalizers.NFC()
@@ -110,23 +117,20 @@ def train_tokenizer(texts: Iterable[str], vocab_size: int) -> Qwen2Tokenizer:
     tok.decoder = decoders.ByteLevel()
     trainer = trainers.BpeTrainer(
         vocab_size=vocab_size,
+        min_frequency=min_frequency,
         special_tokens=list(SPECIAL_TOKENS),
         initial_alphabet=pre_tokenizers.ByteLevel.alphabet(),
         show_progress=False,
     )
     tok.train_from_iterator(texts, trainer)
-    hf = Qwen2Tokenizer(
-        tokenizer_object=tok,
-        eos_token="<|im_end|>",
-        pad_token="<|endoftext|>",
-        unk_token=None,
-        model_max_length=32768,
+    hf = PreTrainedTokenizerFast(
+        tokenizer_object=tok, eos_token="<|im_end|>", pad_token="<|endoftext|>", model_max_length=32768
     )
     hf.chat_template = CHAT_TEMPLATE
     return hf
 
 
-def build_processor(tokenizer: Qwen2Tokenizer, frame_pixels: int) -> Qwen2_5_VLProcessor:
+def build_processor(tokenizer: PreTrainedTokenizerFast, frame_pixels: int) -> Qwen2_5_VLProcessor:
     """The real Qwen2.5-VL processor around ``tokenizer``; frames of exactly ``frame_pixels`` px are kept as is.
 
     ``cap_pixels_per_frame=False`` keeps transformers' per-frame behaviour (and silences its deprecation warning):
@@ -141,7 +145,7 @@ def build_processor(tokenizer: Qwen2Tokenizer, frame_pixels: int) -> Qwen2_5_VLP
     )
 
 
-def tiny_config(cfg: TinyModelConfig, tokenizer: Qwen2Tokenizer) -> Qwen2_5_VLConfig:
+def tiny_config(cfg: TinyModelConfig, tokenizer: PreTrainedTokenizerFast) -> Qwen2_5_VLConfig:
     """A Qwen2.5-VL config with ``cfg``'s sizes and ``tokenizer``'s vocabulary and special token ids."""
     ids = tokenizer.convert_tokens_to_ids
     head_dim = cfg.hidden_size // cfg.num_attention_heads
@@ -186,7 +190,7 @@ def build_tiny(
     texts: Iterable[str], cfg: TinyModelConfig, seed: int
 ) -> tuple[Qwen2_5_VLForConditionalGeneration, Qwen2_5_VLProcessor]:
     """Tokenizer trained on ``texts``, processor, and a randomly initialised model (``torch.manual_seed(seed)``)."""
-    tokenizer = train_tokenizer(texts, cfg.vocab_size)
+    tokenizer = train_tokenizer(texts, cfg.vocab_size, cfg.bpe_min_frequency)
     processor = build_processor(tokenizer, cfg.frame_pixels)
     torch.manual_seed(seed)
     model = Qwen2_5_VLForConditionalGeneration(tiny_config(cfg, tokenizer))

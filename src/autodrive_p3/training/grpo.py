@@ -383,9 +383,23 @@ class ParallelReward:
         return {**self.__dict__, "_pool": None}
 
 
-def grpo_args(params: Params, variant: str, output_dir: str | Path, reward_weights: Sequence[float]) -> trl.GRPOConfig:
-    """``trl.GRPOConfig`` from ``grpo.trainer`` (+ the variant's trainer overrides): TRL's own checks run here."""
-    trainer = params.grpo.resolve(variant)["trainer"]
+def grpo_args(
+    params: Params,
+    variant: str,
+    output_dir: str | Path,
+    reward_weights: Sequence[float],
+    completion_budget: int | None = None,
+) -> trl.GRPOConfig:
+    """``trl.GRPOConfig`` from ``grpo.trainer`` (+ the variant's trainer overrides): TRL's own checks run here.
+
+    ``max_completion_length: 0`` means derived from the data: it becomes ``completion_budget``
+    (:func:`autodrive_p3.policy.budget.sample_budget` of the train answers), which must then be given.
+    """
+    trainer = dict(params.grpo.resolve(variant)["trainer"])
+    if trainer.get("max_completion_length") == 0:
+        if not completion_budget:
+            raise ValueError("grpo.trainer.max_completion_length is 0 (derived) but no completion budget was given")
+        trainer["max_completion_length"] = completion_budget
     return trl.GRPOConfig(
         output_dir=str(output_dir),
         seed=params.common.seed,
@@ -408,22 +422,31 @@ def build_grpo_trainer(
     callbacks: Sequence[TrainerCallback] = (),
     frames_root: str | Path = ".",
     pdms_cases: dict[str, dict] | None = None,
+    budget_samples: Sequence[Any] | None = None,
 ) -> VideoGRPOTrainer:
     """The P3-GRPO trainer of ``variant``, starting from (and, with beta > 0, anchored to) ``model_dir``.
 
     Rewards default to ``autodrive_p3.rewards`` with ``params.rewards`` weights; the variant's weight overrides
     apply by reward name either way. The reference model (KL term) is built by TRL from ``model_dir``; beta 0
-    builds none.
+    builds none. ``max_completion_length: 0`` is derived from ``budget_samples``' answers (default: the train
+    rows) in the model's tokenizer.
     """
+    from autodrive_p3.policy.budget import sample_budget
     from autodrive_p3.policy.model import load_policy
+    from autodrive_p3.types import Sample
 
     if reward_funcs is None:
         reward_funcs, reward_weights = params_rewards(params, pdms_cases)
     if reward_weights is None:
         reward_weights = [1.0] * len(reward_funcs)
     weights = variant_weights(reward_funcs, reward_weights, params.grpo.resolve(variant)["weights"])
-    args = grpo_args(params, variant, output_dir, weights)
     model, processor = load_policy(model_dir)
+    budget = None
+    if params.grpo.resolve(variant)["trainer"].get("max_completion_length") == 0:
+        if budget_samples is None:
+            budget_samples = [Sample.from_row(r) for r in train_dataset]
+        budget = sample_budget(processor.tokenizer, budget_samples, params.grpo.mode)
+    args = grpo_args(params, variant, output_dir, weights, budget)
     processor.tokenizer.padding_side = "left"
     return VideoGRPOTrainer(
         model=model,

@@ -89,3 +89,31 @@ def test_check_names_the_missing_piece(tmp_path, tiny_dir):
     (linked / "model.safetensors").unlink()
     with pytest.raises(ModelFolderError, match="no \\*.safetensors"):
         check_model_folder(linked)
+
+
+def test_tokenizer_keeps_its_split_through_save_and_load(tiny_dir):
+    # transformers' Qwen2Tokenizer would rebuild Qwen's one-digit split on load and no longer match the merges.
+    from autodrive_p3.policy.tiny import train_tokenizer
+
+    built = train_tokenizer(TEXTS, load_params().model.tiny.vocab_size)
+    _, processor = load_policy(tiny_dir)
+    text = "<answer_planning>[[0.1, 2.3], [0.2, 4.6]]</answer_planning>"
+    assert processor.tokenizer(text).input_ids == built(text).input_ids
+
+
+def test_tokenizer_merges_json_punctuation_and_digit_runs():
+    from autodrive_p3.policy.tiny import train_tokenizer
+
+    texts = ['<answer_perception>[{"bbox_2d": [113, 40, 338, 252], "label": "car"}]</answer_perception>'] * 10
+    tok = train_tokenizer(texts, vocab_size=400)
+    tokens = tok.convert_ids_to_tokens(tok(texts[0]).input_ids)
+    assert "113" in tokens and "338" in tokens  # digit runs of up to 3 merge (Qwen's split keeps digits apart)
+    assert len(tokens) <= 12, tokens  # tags, keys and punctuation between numbers merge into few tokens
+    assert tok.decode(tok(texts[0]).input_ids) == texts[0]
+
+
+def test_tokenizer_training_is_deterministic():
+    from autodrive_p3.policy.tiny import train_tokenizer
+
+    a, b = (train_tokenizer(TEXTS * 2, vocab_size=500) for _ in range(2))
+    assert a.get_vocab() == b.get_vocab()

@@ -275,3 +275,12 @@ def test_parallel_pdms_gives_the_serial_scores():
     par = ParallelReward(_fake_pdms, workers=2)
     assert par(completions, **cols, trainer_state=None) == _fake_pdms(completions, **cols)
     assert par.__name__ == "pdms" and pickle.loads(pickle.dumps(par))._pool is None
+
+
+def test_zero_completion_length_is_derived_from_the_train_answers(tiny_dir, rows, tmp_path):
+    from autodrive_p3.policy.budget import sample_budget
+    from autodrive_p3.types import Sample
+
+    tr = make_trainer(tiny_dir, rows, tmp_path, max_completion_length=0)
+    samples = [Sample.from_row(r) for r in rows[1]]
+    assert tr.args.max_completion_length == sample_budget(tr.processing_class.tokenizer, samples, "fast") > 6
