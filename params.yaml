@@ -33,7 +33,7 @@ world:
   jpeg_quality: 90
   workers: 1              # processes building scenes in parallel (output is identical for any value)
   nuscenes:
-    scenes: 8             # scene names come from the devkit's train / val lists (val = our test split)
+    scenes: 16            # devkit train / val scene names (val = test split); 8 -> 16 scenes: SFT parses 2/16 -> 32/32
     keyframes: 20         # 2 Hz key frames per scene (real nuScenes: ~40)
     width: 448            # CAM_FRONT size; intrinsics keep the real camera's field of view
     height: 252
@@ -47,7 +47,7 @@ world:
     command_mix: {left: 0.1, right: 0.1, stop: 0.4, straight: 0.4}  # ego intention per scene, tuned so frame commands land near the appendix
     test_fraction: 0.25   # share of scenes in the devkit val split
   navsim:
-    scenes: 4             # logs; each frame with 3 s of history and 5 s of future is a scene token (metric case)
+    scenes: 12            # logs; a frame with 3 s history + 5 s future is a scene token (metric case); 4 -> 12 logs
     keyframes: 20         # 2 Hz frames per log
     width: 480            # per camera: 1/4 of nuPlan's 1920x1080 (crop fractions stay the real ones)
     height: 270
@@ -118,10 +118,10 @@ sft:
   max_train_samples: 0    # per source; 0 = the whole train split
   register: true          # register the final folder as a version of tracking.registered_model
   trainer:                # trl.SFTConfig verbatim (paper: AdamW, lr 2e-5, batch 8; 1 epoch nuScenes / 2 NAVSIM)
-    learning_rate: 3.0e-3 # tiny random model from scratch (paper: 2e-5 from a pretrained 3B; see paper profile)
+    learning_rate: 3.0e-3 # tiny random model from scratch (6e-3 and 1.2e-2 measured worse; paper: 2e-5 from a 3B)
     lr_scheduler_type: cosine
     warmup_steps: 5
-    num_train_epochs: 8     # tiny model: the answer format needs hundreds of steps (paper: 1)
+    num_train_epochs: 7     # tiny model: the format needs ~550 steps (paper: 1); docs/policy-sft-evaluate.md
     per_device_train_batch_size: 2  # more updates per epoch on the small embedded train split
     gradient_accumulation_steps: 1
     optim: adamw_torch
