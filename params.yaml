@@ -47,7 +47,7 @@ world:
     command_mix: {left: 0.1, right: 0.1, stop: 0.4, straight: 0.4}  # ego intention per scene, tuned so frame commands land near the appendix
     test_fraction: 0.25   # share of scenes in the devkit val split
   navsim:
-    scenes: 12            # logs; a frame with 3 s history + 5 s future is a scene token (metric case); 4 -> 12 logs
+    scenes: 8             # logs; a frame with 3 s history + 5 s future is a scene token (metric case); 4 -> 8 logs
     keyframes: 20         # 2 Hz frames per log
     width: 480            # per camera: 1/4 of nuPlan's 1920x1080 (crop fractions stay the real ones)
     height: 270
@@ -121,7 +121,7 @@ sft:
     learning_rate: 3.0e-3 # tiny random model from scratch (6e-3 and 1.2e-2 measured worse; paper: 2e-5 from a 3B)
     lr_scheduler_type: cosine
     warmup_steps: 5
-    num_train_epochs: 7     # tiny model: the format needs ~550 steps (paper: 1); docs/policy-sft-evaluate.md
+    num_train_epochs: 8     # tiny model: the format needs ~550 steps (paper: 1); docs/policy-sft-evaluate.md
     per_device_train_batch_size: 2  # more updates per epoch on the small embedded train split
     gradient_accumulation_steps: 1
     optim: adamw_torch
