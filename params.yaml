@@ -33,7 +33,7 @@ world:
   jpeg_quality: 90
   workers: 1              # processes building scenes in parallel (output is identical for any value)
   nuscenes:
-    scenes: 8             # scene names come from the devkit's train / val lists (val = our test split)
+    scenes: 16            # devkit train / val scene names (val = test split); 8 -> 16 scenes: SFT parses 2/16 -> 32/32
     keyframes: 20         # 2 Hz key frames per scene (real nuScenes: ~40)
     width: 448            # CAM_FRONT size; intrinsics keep the real camera's field of view
     height: 252
@@ -47,7 +47,7 @@ world:
     command_mix: {left: 0.07, right: 0.08, stop: 0.27, straight: 0.58}  # ego intention per scene, tuned so frame commands land near the appendix
     test_fraction: 0.25   # share of scenes in the devkit val split
   navsim:
-    scenes: 4             # logs; each frame with 3 s of history and 5 s of future is a scene token (metric case)
+    scenes: 8             # logs; a frame with 3 s history + 5 s future is a scene token (metric case); 4 -> 8 logs
     keyframes: 20         # 2 Hz frames per log
     width: 480            # per camera: 1/4 of nuPlan's 1920x1080 (crop fractions stay the real ones)
     height: 270
@@ -99,6 +99,7 @@ model:
   base: tiny              # "tiny": build the tiny random Qwen2.5-VL below; else a local Qwen2.5-VL-3B-Instruct folder
   tiny:                   # sizes of the tiny model (embedded default only; ignored for a local folder)
     vocab_size: 2048      # upper bound of the BPE vocabulary trained on the training prompts + answers
+    bpe_min_frequency: 2  # byte pairs seen once are not merged (no one-off number tokens)
     hidden_size: 128      # language model width
     intermediate_size: 256  # language model MLP width
     num_hidden_layers: 4  # language model depth (2 x 64 wide learnt the answer format far slower)
@@ -117,10 +118,10 @@ sft:
   max_train_samples: 0    # per source; 0 = the whole train split
   register: true          # register the final folder as a version of tracking.registered_model
   trainer:                # trl.SFTConfig verbatim (paper: AdamW, lr 2e-5, batch 8; 1 epoch nuScenes / 2 NAVSIM)
-    learning_rate: 3.0e-3 # tiny random model from scratch (paper: 2e-5 from a pretrained 3B; see paper profile)
+    learning_rate: 3.0e-3 # tiny random model from scratch (6e-3 and 1.2e-2 measured worse; paper: 2e-5 from a 3B)
     lr_scheduler_type: cosine
     warmup_steps: 5
-    num_train_epochs: 8     # tiny model: the answer format needs hundreds of steps (paper: 1)
+    num_train_epochs: 8     # tiny model: the format needs ~550 steps (paper: 1); docs/policy-sft-evaluate.md
     per_device_train_batch_size: 2  # more updates per epoch on the small embedded train split
     gradient_accumulation_steps: 1
     optim: adamw_torch
@@ -144,7 +145,7 @@ evaluate:
   navsim_cases: world/navsim/metric_cases  # p3-metric-case/1 JSONL folder, relative to common.data_dir (or absolute)
   generation:
     backend: hf           # hf: in-process generate; openai: a vLLM server (infra/vllm/serve.sh infer MODEL)
-    max_new_tokens: 256   # a fast-mode answer is ~150-250 tokens with the tiny tokenizer
+    max_new_tokens: 0     # 0 = derived: longest train answer in the model's tokenizer + 25 % (policy/budget.py)
     temperature: 0.0      # greedy
     top_p: 1.0
     batch_size: 8         # hf: prompts per generate call
@@ -211,7 +212,7 @@ grpo:
     scale_rewards: group  # advantage = (R - group mean) / group std (the paper's algorithm)
     num_generations: 8    # group size (paper 8)
     temperature: 1.0      # rollout sampling temperature
-    max_completion_length: 256  # a fast-mode answer is ~150-250 tiny-tokenizer tokens; paper profile: 1024
+    max_completion_length: 0  # 0 = derived like evaluate.generation.max_new_tokens (stage-resolved); paper: 1024
     per_device_train_batch_size: 8  # completions per device and step (1 prompt x 8 here; paper: 256 prompts/step)
     gradient_accumulation_steps: 1
     num_train_epochs: 1
