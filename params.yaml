@@ -211,7 +211,7 @@ grpo:
     loss_type: grpo       # per-sequence mean, then batch mean (the paper's algorithm)
     scale_rewards: group  # advantage = (R - group mean) / group std (the paper's algorithm)
     num_generations: 8    # group size (paper 8)
-    temperature: 1.0      # rollout sampling temperature
+    temperature: 0.7      # rollouts; paper 1.0 (profile). Tiny default: at 1.0 sampled answers never parse, every group has zero variance; at 0.7 groups carry signal (docs/grpo.md)
     max_completion_length: 0  # 0 = derived like evaluate.generation.max_new_tokens (stage-resolved); paper: 1024
     per_device_train_batch_size: 8  # completions per device and step (1 prompt x 8 here; paper: 256 prompts/step)
     gradient_accumulation_steps: 1

@@ -25,6 +25,7 @@ grpo:
     learning_rate: 1.0e-6
     beta: 0.01
     num_generations: 8
+    temperature: 1.0      # rollout sampling temperature (the authors' release)
     per_device_train_batch_size: 8  # 1 prompt x group 8 per GPU
     gradient_accumulation_steps: 4  # x 8 GPUs = 256 completions (32 prompts x 8) per optimizer step
     num_train_epochs: 5   # nuScenes 5, NAVSIM 10
