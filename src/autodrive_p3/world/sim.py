@@ -7,7 +7,6 @@ fifth step. Actors keep existing for the whole log; writers decide what is in ra
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -51,13 +50,12 @@ def simulate(scene: Scene, extra_s: float = 0.0) -> SimLog:
     n_steps = int(round((scene.duration_s + extra_s) / DT))
     vcurves = [curvature_speed(a.path) if a.behaviour == "drive" else None for a in actors]
     ego = actors[0]
-    ego_curv = ego.path.curvature()
     wheel_base = next(e["wheel_base"] for e in EGO.values() if abs(e["length"] - ego.length) < 1e-6)
     T, N = n_steps, len(actors)
     pose = np.zeros((T, N, 3))
     vel = np.zeros((T, N, 2))
     rear = np.zeros((T, 3))
-    ego_v, ego_a, ego_s, yaw_rate, steer = (np.zeros(T) for _ in range(5))
+    ego_v, ego_a, ego_s = (np.zeros(T) for _ in range(3))
     lights = {k: [] for k in scene.map.lights}
     held = [0.0] * N
     for k in range(T):
@@ -69,9 +67,6 @@ def simulate(scene: Scene, extra_s: float = 0.0) -> SimLog:
         pose[k], vel[k] = world.poses, world.vels
         rear[k] = ego.path.pose(ego.s)
         ego_v[k], ego_s[k] = ego.v, ego.s
-        kappa = float(np.interp(ego.s, ego.path.s, ego_curv))
-        yaw_rate[k] = ego.v * kappa
-        steer[k] = math.atan(wheel_base * kappa)
         # Traffic far from the ego (beyond anything a camera or a metric case looks at) skips the interaction
         # checks; it still follows its lane, curvature and lights.
         far = np.hypot(*(world.poses[:, :2] - world.poses[0, :2]).T) > FAR_M
@@ -86,6 +81,7 @@ def simulate(scene: Scene, extra_s: float = 0.0) -> SimLog:
         for a, acc in zip(actors, accs, strict=True):
             step_actor(a, acc, t, DT)
         ego_a[k] = ego.a
+    yaw_rate, steer = ego_turn_rates(rear[:, 2], ego_v, wheel_base)
     return SimLog(
         t=np.arange(T) * DT,
         ids=[a.id for a in actors],
@@ -125,3 +121,25 @@ def objects_at(scene: Scene, log: SimLog, k: int):
             Obj("traffic_light", lt.pose[0], lt.pose[1], lt.pose[2], 0.4, 0.4, 4.5, light_state=log.lights[lid][k])
         )
     return objs
+
+
+def ego_turn_rates(yaw: np.ndarray, v: np.ndarray, wheel_base: float) -> tuple[np.ndarray, np.ndarray]:
+    """Yaw rate (rad/s) and front-wheel angle (rad) of the ego from its simulated headings, float[T] each.
+
+    Taken from the motion itself (central differences of the unwrapped heading, then a 1 s moving average, since the
+    polyline's heading changes in steps at its vertices) rather than from the path's curvature at the ego's
+    arc length: interpolating a polyline's vertex curvature spreads a coming turn over the whole straight before it
+    (a -24 m/s^2 "lateral acceleration" on a straight road was seen that way).
+
+    >>> yaw = np.linspace(0.0, 1.0, 41)                        # 1 rad over 4 s at 10 Hz: 0.25 rad/s
+    >>> wz, steer = ego_turn_rates(yaw, np.full(41, 5.0), 2.5)
+    >>> round(float(wz[20]), 3), round(float(steer[20]), 3)   # kappa = 0.25 / 5 = 0.05 1/m
+    (0.25, 0.124)
+    """
+    wz = np.gradient(np.unwrap(yaw), DT) if len(yaw) > 1 else np.zeros_like(yaw)
+    n = max(1, int(round(1.0 / DT)))
+    if len(wz) >= n:
+        pad = np.pad(wz, (n // 2, n - 1 - n // 2), mode="edge")
+        wz = np.convolve(pad, np.ones(n) / n, mode="valid")
+    kappa = wz / np.maximum(v, 0.5)
+    return wz, np.arctan(wheel_base * kappa)

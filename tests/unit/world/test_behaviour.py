@@ -102,3 +102,16 @@ def test_ego_yields_to_a_crossing_pedestrian(pedestrian):
         assert gaps.min() > 2.0  # and never reaches them
     else:
         assert log.ego_v.min() > 9.0
+
+
+@pytest.mark.parametrize("turn", ["left", "right"])
+def test_reported_yaw_rate_follows_the_motion(turn):
+    # the ego state written to CAN / NAVSIM logs: no yaw rate on the straight approach, the turn's heading change
+    # recovered by integrating it (it used to spread the coming turn's curvature over the whole straight)
+    log = simulate(_junction_scene(turn, phase_red=False))
+    heading = np.unwrap(log.ego_rear[:, 2])
+    straight = np.abs(heading - heading[0]) < 1e-3
+    straight[np.argmax(~straight) - 10 :] = False  # leave the 1 s smoothing window before the turn out
+    assert straight[:20].all() and np.abs(log.ego_yaw_rate[straight]).max() < 0.02
+    turned = float(np.sum(log.ego_yaw_rate) * (log.t[1] - log.t[0]))
+    assert turned == pytest.approx(heading[-1] - heading[0], abs=0.1)
