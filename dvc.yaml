@@ -18,8 +18,8 @@ stages:
     deps:
       - stages/build_data.py
       - src/autodrive_p3/data
-      - ${common.data_dir}/world/nuscenes
-      - ${common.data_dir}/world/navsim
+      - ${common.data_dir}/${build_data.nuscenes_root}
+      - ${common.data_dir}/${build_data.navsim_root}
     params:
       - common.data_dir
       - build_data

@@ -62,7 +62,9 @@ world:
     test_fraction: 0.25   # share of logs under navsim_logs/test (the rest: trainval)
 
 build_data:
-  nuscenes_version: v1.0-p3synth  # version folder under data/world/nuscenes (real data: v1.0-trainval)
+  nuscenes_root: world/nuscenes   # nuScenes dataroot under common.data_dir (the world's; real data: a symlink, see README)
+  navsim_root: world/navsim       # navsim_logs/ + sensor_blobs/ under common.data_dir (the world's; real data: a symlink)
+  nuscenes_version: v1.0-p3synth  # version folder under the nuScenes root (real data: v1.0-trainval)
   nuscenes_splits:                # P3 split -> nuscenes-devkit split (create_splits_scenes) or "all"
     train: train                  # the paper trains on nuScenes train ...
     test: val                     # ... and tests on nuScenes val

@@ -1,12 +1,12 @@
 """build_data: the synthetic (or real) nuScenes and NAVSIM roots -> P3 samples, frames and collision GT.
 
 For nuScenes, every ``build_data.nuscenes_splits`` entry (P3 split -> devkit split) of the dataroot
-``${common.data_dir}/world/nuscenes`` (version ``build_data.nuscenes_version``) is read with the official
+``${common.data_dir}/${build_data.nuscenes_root}`` (version ``build_data.nuscenes_version``) is read with the official
 nuscenes-devkit; for NAVSIM every ``build_data.navsim_splits`` entry (P3 split -> ``navsim_logs`` folder) of
-``${common.data_dir}/world/navsim``. Labels follow ``build_data.{command,keyobjects,action}``
+``${common.data_dir}/${build_data.navsim_root}``. Labels follow ``build_data.{command,keyobjects,action}``
 (see ``autodrive_p3.data.keyobjects``). The same functions back ``autodrive-p3 build nuscenes|navsim``.
 
-Reads:  ${common.data_dir}/world/{nuscenes,navsim}
+Reads:  ${common.data_dir}/${build_data.nuscenes_root}, ${common.data_dir}/${build_data.navsim_root}
 Writes: ${common.data_dir}/p3/nuscenes/{samples.parquet,occupancy.parquet,frames/},
         ${common.data_dir}/p3/navsim/{samples.parquet,frames/}, reports/build_data/metrics.json
 Run:    python -m stages.build_data
@@ -33,7 +33,7 @@ def main(params: Params) -> dict[str, float]:
         out = data / "p3" / source
         if source == "nuscenes":
             build = nuscenes_to_files(
-                data / "world" / "nuscenes",
+                data / cfg.nuscenes_root,
                 cfg.nuscenes_version,
                 cfg.nuscenes_splits,
                 out / "samples.parquet",
@@ -44,7 +44,7 @@ def main(params: Params) -> dict[str, float]:
             )
         else:
             build = navsim_to_files(
-                data / "world" / "navsim",
+                data / cfg.navsim_root,
                 cfg.navsim_splits,
                 out / "samples.parquet",
                 out / "frames",

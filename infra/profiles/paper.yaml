@@ -3,6 +3,15 @@
 # Keys are added here as the stages that own them land; every key must exist in params.yaml.
 common:
   seed: 0
+build_data:                # real datasets, symlinked into the repo (DVC deps must live inside it; README "Real data")
+  nuscenes_root: real/nuscenes  # -> data/real/nuscenes: the full nuScenes dataroot (+ can_bus/ expansion)
+  navsim_root: real/navsim      # -> data/real/navsim: navsim_logs/ + sensor_blobs/ (OpenScene layout)
+  nuscenes_version: v1.0-trainval
+  navsim_splits:
+    train: trainval
+    test: test
+evaluate:
+  navsim_cases: real/navsim/metric_cases  # p3-metric-case/1 JSONL made from the navsim metric cache (metrics/navsim_adapter.py)
 model:
   base: /models/Qwen2.5-VL-3B-Instruct  # a LOCAL folder (checked by base_model, linked into models/base); edit the path
 sft:

@@ -161,8 +161,10 @@ class WorldConfig:
 
 @dataclass(frozen=True)
 class BuildDataConfig:
-    """P3 data build (stage ``build_data``): which splits of the world roots, and the labelling rules."""
+    """P3 data build (stage ``build_data``): the dataset roots, which splits of them, and the labelling rules."""
 
+    nuscenes_root: str  # nuScenes dataroot, relative to common.data_dir (or absolute)
+    navsim_root: str  # folder holding navsim_logs/ and sensor_blobs/, relative to common.data_dir (or absolute)
     nuscenes_version: str  # version folder of the nuScenes dataroot (v1.0-trainval, v1.0-mini, ...)
     nuscenes_splits: dict[str, str]  # P3 split (train/val/test) -> devkit split name or "all"
     navsim_splits: dict[str, str]  # P3 split -> navsim_logs/<folder>
