@@ -36,6 +36,9 @@ def _copy_checkout(dst: Path) -> None:
 def repro(tmp_path_factory):
     repo = tmp_path_factory.mktemp("repo")
     _copy_checkout(repo)
+    # The committed dvc.lock records the reference run (reports/README.md); without it every stage must run.
+    for lock in (repo / "dvc.lock", repo / "ablations" / "dvc.lock"):
+        lock.unlink(missing_ok=True)
     env = {
         **os.environ,
         "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}",
