@@ -12,7 +12,6 @@ Run:    python -m stages.base_model
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import shutil
@@ -26,7 +25,7 @@ from autodrive_p3.data.prompts import MODES, prompt_text, target_text
 from autodrive_p3.data.sources import read_split
 from autodrive_p3.policy.model import check_model_folder, link_model_folder
 from autodrive_p3.policy.tiny import save_tiny
-from autodrive_p3.tracking import start_run
+from autodrive_p3.tracking import start_run, write_metrics
 
 
 def corpus(params: Params) -> list[str]:
@@ -65,7 +64,7 @@ def main(params: Params) -> dict[str, float]:
 
     report = Path(params.common.reports_dir) / "base_model" / "metrics.json"
     report.parent.mkdir(parents=True, exist_ok=True)
-    report.write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
+    write_metrics(report, metrics)
     with start_run(
         params.tracking, "base_model", {"model": to_dict(params.model), "common": to_dict(params.common)}
     ) as t:

@@ -14,14 +14,13 @@ Run:    python -m stages.build_data
 
 from __future__ import annotations
 
-import json
 import time
 from collections import Counter
 from pathlib import Path
 
 from autodrive_p3.config import Params, load_params, to_dict
 from autodrive_p3.data.build import navsim_to_files, nuscenes_to_files, rules_from
-from autodrive_p3.tracking import start_run
+from autodrive_p3.tracking import start_run, write_metrics
 
 
 def main(params: Params) -> dict[str, float]:
@@ -65,7 +64,7 @@ def main(params: Params) -> dict[str, float]:
 
     report = Path(params.common.reports_dir) / "build_data" / "metrics.json"
     report.parent.mkdir(parents=True, exist_ok=True)
-    report.write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
+    write_metrics(report, metrics)
     with start_run(params.tracking, "build_data", {"build_data": to_dict(cfg), "common": to_dict(params.common)}) as t:
         t.log_metrics(metrics)
     return metrics

@@ -15,7 +15,6 @@ Run:    python -m stages.cot
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
@@ -23,7 +22,7 @@ from autodrive_p3.config import Params, load_params, to_dict
 from autodrive_p3.data.cot import CotChecks, TemplateTeacher, fast_view, synthesize
 from autodrive_p3.data.cot.openai_teacher import OpenAITeacher
 from autodrive_p3.data.store import read_samples, write_samples
-from autodrive_p3.tracking import start_run
+from autodrive_p3.tracking import start_run, write_metrics
 
 
 def main(params: Params) -> dict[str, float]:
@@ -58,8 +57,8 @@ def main(params: Params) -> dict[str, float]:
 
     out = Path(params.common.reports_dir) / "cot"
     out.mkdir(parents=True, exist_ok=True)
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
-    (out / "report.json").write_text(json.dumps(details, indent=2, sort_keys=True) + "\n")
+    write_metrics(out / "metrics.json", metrics)
+    write_metrics(out / "report.json", details)
     logged = {"cot": to_dict(cfg), "common": to_dict(params.common)}
     with start_run(params.tracking, "cot", logged) as tracker:
         tracker.log_metrics(metrics)

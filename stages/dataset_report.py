@@ -17,7 +17,7 @@ from pathlib import Path
 from autodrive_p3.config import Params, load_params, to_dict
 from autodrive_p3.data.report import markdown, plot, tables
 from autodrive_p3.data.store import read_samples
-from autodrive_p3.tracking import start_run
+from autodrive_p3.tracking import start_run, write_metrics
 
 OFFICIAL_NUSCENES = ("v1.0-trainval", "v1.0-test", "v1.0-mini")
 
@@ -43,7 +43,7 @@ def main(params: Params) -> dict[str, float]:
             metrics[f"{source}_command_{c}"] = float(n)
         (out / f"{source}.json").write_text(json.dumps(t, indent=2) + "\n")
     (out / "dataset_report.md").write_text("\n".join(parts))
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
+    write_metrics(out / "metrics.json", metrics)
     run_params = {"dataset_report": to_dict(cfg), "common": to_dict(params.common)}
     with start_run(params.tracking, "dataset_report", run_params) as t:
         t.log_metrics(metrics)

@@ -15,7 +15,6 @@ Run:    python -m stages.evaluate
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import time
 from pathlib import Path
@@ -35,7 +34,7 @@ from autodrive_p3.evaluation.scoring import (
 )
 from autodrive_p3.policy.budget import resolve_budget
 from autodrive_p3.policy.generate import make_backend
-from autodrive_p3.tracking import start_run
+from autodrive_p3.tracking import start_run, write_metrics
 
 
 def make_policy(name: str, params: Params):
@@ -100,12 +99,12 @@ def main(params: Params) -> dict[str, float]:
                         r.update(p)
                 folder = out_root / name / bench
                 folder.mkdir(parents=True, exist_ok=True)
-                (folder / "metrics.json").write_text(json.dumps(_json_safe(metrics), indent=2, sort_keys=True) + "\n")
+                write_metrics(folder / "metrics.json", _json_safe(metrics))
                 write_table(pa.Table.from_pylist(rows), folder / "predictions.parquet")
                 tracker.log_metrics({f"{name}/{bench}/{k}": v for k, v in metrics.items() if not math.isnan(v)})
                 results[name][bench] = _json_safe(metrics)
             results[name]["seconds"] = time.perf_counter() - t0
-        (out_root / "metrics.json").write_text(json.dumps(results, indent=2, sort_keys=True) + "\n")
+        write_metrics(out_root / "metrics.json", results)
         tracker.log_artifact(out_root / "metrics.json")
     return flatten(results)
 

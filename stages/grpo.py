@@ -32,7 +32,7 @@ from pathlib import Path
 from datasets import Dataset
 
 from autodrive_p3.config import Params, load_params, to_dict
-from autodrive_p3.tracking import NullTracker, start_run
+from autodrive_p3.tracking import NullTracker, start_run, write_metrics
 from autodrive_p3.training.grpo import CollapseDetector, CurveCallback, build_grpo_trainer, grpo_rows, params_rewards
 from autodrive_p3.training.sft import fingerprint, resume_point
 
@@ -154,7 +154,7 @@ def main(params: Params, variant: str | None = None) -> dict[str, float]:
                 w.writerows(rows)
             tracker.log_metrics({f"final/{k}": val for k, val in metrics.items()})
             tracker.log_artifact(out, "model")
-            (report / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
+            write_metrics(report / "metrics.json", metrics)
     return metrics
 
 

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import contextlib
 import csv
-import json
 import os
 import time
 from pathlib import Path
@@ -23,7 +22,7 @@ from pathlib import Path
 from autodrive_p3.config import Params, load_params, to_dict
 from autodrive_p3.data.sources import read_split
 from autodrive_p3.policy.model import load_policy
-from autodrive_p3.tracking import NullTracker, start_run
+from autodrive_p3.tracking import NullTracker, start_run, write_metrics
 from autodrive_p3.training.sft import TrackerCallback, build_trainer, fingerprint, resume_point, save_final
 
 
@@ -83,7 +82,7 @@ def main(params: Params) -> dict[str, float]:
                 metrics["registered_version"] = float(
                     tracker.register_model(params.tracking.registered_model, "model")
                 )
-            (report / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
+            write_metrics(report / "metrics.json", metrics)
     return metrics
 
 

@@ -12,11 +12,10 @@ atomically. `world.scale: paper` switches to the paper's sizes (850 scenes / 138
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from autodrive_p3.config import Params, load_params, to_dict
-from autodrive_p3.tracking import start_run
+from autodrive_p3.tracking import start_run, write_metrics
 from autodrive_p3.world.build import build_world
 
 
@@ -27,7 +26,7 @@ def main(params: Params) -> dict[str, float]:
         t.log_metrics(metrics)
         report = Path(params.common.reports_dir) / "world" / "metrics.json"
         report.parent.mkdir(parents=True, exist_ok=True)
-        report.write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
+        write_metrics(report, metrics)
         t.log_artifact(report)
     return metrics
 

@@ -162,6 +162,17 @@ def provenance(root: Path = REPO_ROOT) -> dict[str, str]:
     return tags
 
 
+def write_metrics(path: str | Path, metrics: dict[str, Any]) -> None:
+    """Write a stage's ``metrics.json`` (sorted, indented) atomically: a crash never leaves half a file."""
+    import json
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
+    os.replace(tmp, path)
+
+
 def start_run(cfg: TrackingConfig, run_name: str, params: dict[str, Any], tags: dict[str, str] | None = None):
     """Open an MLflow run and log ``params``; the usual first line of a stage."""
     tracker = MlflowTracker(cfg, run_name, tags)

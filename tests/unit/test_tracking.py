@@ -65,3 +65,13 @@ def test_null_tracker_keeps_what_it_was_given():
     t.log_params({"a": {"b": 1}})
     t.log_metrics({"x": 0.5}, step=3)
     assert t.params == {"a.b": 1} and t.metrics == [(3, {"x": 0.5})]
+
+
+def test_write_metrics_is_atomic_and_sorted(tmp_path):
+    from autodrive_p3.tracking import write_metrics
+
+    path = tmp_path / "reports" / "x" / "metrics.json"
+    write_metrics(path, {"b": 1.0, "a": 2.0})
+    assert path.read_text() == '{\n  "a": 2.0,\n  "b": 1.0\n}\n'
+    write_metrics(path, {"a": 3.0})  # replaces, leaves no temp file beside it
+    assert path.read_text() == '{\n  "a": 3.0\n}\n' and [p.name for p in path.parent.iterdir()] == ["metrics.json"]
