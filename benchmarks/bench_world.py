@@ -3,6 +3,7 @@
     python benchmarks/bench_world.py            # default params.yaml world
     python benchmarks/bench_world.py --frames 200 --scenes 20
     python benchmarks/bench_world.py --mix 80   # + command / key-object proxies over 80 scenes per source
+    python benchmarks/bench_world.py --human 40 # + PDMS (v1) of the logged human in every metric case of 40 logs
 
 Prints: render throughput per camera kind (nuScenes CAM_FRONT, NAVSIM 3-camera frame), simulation time per
 scene, the default world's build time (both datasets, written to a temporary folder), and the paper-scale
@@ -16,6 +17,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
@@ -67,13 +70,42 @@ def mix(cfg, source: str, n: int) -> dict[str, float]:
     return summarise(source, stats)
 
 
+def human(cfg, n: int) -> None:
+    """PDMS (v1) of the logged human trajectory in every metric case of ``n`` NAVSIM logs: a realism check of the
+    world's ego (navsim reports ~0.95 for real human drivers; a low DAC or NC here means the world's ego drives
+    where a tracked car cannot, or into other agents)."""
+    from autodrive_p3.metrics import pdms
+    from autodrive_p3.world.navsim_writer import log_name_of, write_log
+
+    src = cfg.navsim
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(n):
+            scene = generate_scene(src, "navsim", 0, i, log_name_of(i))
+            _, cases = write_log(Path(tmp), scene, simulate(scene), i, "trainval", 0, 32, 18, 1, 50)
+            for case in cases:
+                row = pdms.score(case, case["human_trajectory"], "v1")
+                rows.append({**row, "log": i, "intention": scene.intention})
+    keys = ("nc", "dac", "ddc", "ep", "ttc", "comfort", "score")
+    print(f"logged human over {len(rows)} metric cases of {n} NAVSIM logs (v1):",
+          {k: round(float(np.mean([r[k] for r in rows])), 3) for k in keys})  # fmt: skip
+    for k in ("nc", "dac", "ttc", "comfort"):
+        bad = [r for r in rows if r[k] < 1.0]
+        by = sorted({r["intention"] for r in bad})
+        print(f"  {k} < 1: {len(bad)} cases in {len({r['log'] for r in bad})} logs (intentions: {', '.join(by)})")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=100)
     ap.add_argument("--scenes", type=int, default=6)
     ap.add_argument("--mix", type=int, default=0, help="scenes per source for the mix proxies (0: skip)")
+    ap.add_argument("--human", type=int, default=0, help="NAVSIM logs whose logged human is scored (0: skip)")
     args = ap.parse_args()
     cfg = load_params(ROOT / "params.yaml").world
+    if args.human:
+        human(cfg, args.human)
+        return
     if args.mix:
         for source in ("nuscenes", "navsim"):
             print(

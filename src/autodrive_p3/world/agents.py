@@ -41,7 +41,8 @@ NUSCENES_CATEGORY = {
     "pedestrian": "human.pedestrian.adult",
 }
 
-A_MAX, B_COMF, B_MAX, TIME_GAP, S0, A_LAT = 1.5, 2.0, 7.0, 1.2, 2.5, 2.0
+# A_LAT: lateral acceleration in curves (m/s^2); 2.0 took turns faster than NAVSIM's LQR tracker follows the path
+A_MAX, B_COMF, B_MAX, TIME_GAP, S0, A_LAT = 1.5, 2.0, 7.0, 1.2, 2.5, 1.5
 PREDICT_S = (0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0)
 
 
@@ -100,11 +101,8 @@ def idm_accel(v: float, v0: float, gap: float, dv: float) -> float:
 
 
 def curvature_speed(path: Path) -> np.ndarray:
-    """float[N]: the highest speed at each path point that keeps lateral acceleration under ``A_LAT``."""
-    k = np.abs(path.curvature())
-    # Smooth over ~3 m so that polyline kinks do not look like sharp curves.
-    if len(k) >= 7:
-        k = np.convolve(k, np.ones(7) / 7, mode="same")
+    """float[N]: the highest speed at each path vertex that keeps lateral acceleration under ``A_LAT``."""
+    k = np.abs(path.curvature(window=3.0))
     return np.sqrt(A_LAT / np.maximum(k, 1e-4))
 
 

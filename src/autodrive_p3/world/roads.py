@@ -126,12 +126,21 @@ class Path:
     def reversed(self) -> Path:
         return Path.from_points(self.xy[::-1])
 
-    def curvature(self) -> np.ndarray:
-        """float[N] curvature (1/m), from heading change per metre."""
-        dyaw = np.diff(np.unwrap(self.yaw))
-        ds = np.maximum(np.diff(self.s), 1e-6)
-        k = dyaw / ds
-        return np.r_[k, k[-1]] if len(k) else np.zeros(1)
+    def curvature(self, window: float = 3.0) -> np.ndarray:
+        """float[N] signed curvature (1/m, left +) at each vertex: the heading change there divided by the shorter
+        adjacent segment, or by ``window`` metres where both are longer.
+
+        A polyline sampled along an arc every ``window`` metres or less reads exactly ``1 / radius``, whatever the
+        spacing (straights keep only their end points, turns have a vertex every metre or two); a lone kink of
+        angle ``a`` between long segments reads as a corner of radius ``window / a``. The end vertices read 0.
+        """
+        k = np.zeros(len(self.s))
+        if len(self.s) < 3:
+            return k
+        dyaw = np.angle(np.exp(1j * np.diff(self.yaw[:-1])))  # turn at interior vertex j, from segment j-1 to j
+        seg = np.diff(self.s)
+        k[1:-1] = dyaw / np.minimum(np.minimum(seg[:-1], seg[1:]), window)
+        return k
 
     def transformed(self, pose: tuple[float, float, float]) -> Path:
         c, s_ = math.cos(pose[2]), math.sin(pose[2])
@@ -163,15 +172,24 @@ def curvature_path(start: tuple[float, float, float], segments: list[tuple[float
     return Path.from_points(pts)
 
 
-def bezier_path(p0, h0: float, p3, h3: float, step: float = 1.0) -> Path:
-    """Cubic Bezier from pose (p0, h0) to (p3, h3): the lane connector shape."""
-    p0, p3 = np.asarray(p0, float), np.asarray(p3, float)
-    d = 0.45 * float(np.hypot(*(p3 - p0)))
-    p1 = p0 + d * np.array([math.cos(h0), math.sin(h0)])
-    p2 = p3 - d * np.array([math.cos(h3), math.sin(h3)])
-    n = max(4, int(np.hypot(*(p3 - p0)) / step) + 1)
+def connector_path(p0, h0: float, p1, h1: float, step: float = 1.0) -> Path:
+    """The lane connector shape from pose (p0, h0) to (p1, h1): a quintic Hermite curve with zero curvature at both
+    ends, so a turn's curvature rises and falls smoothly (as on a clothoid) instead of jumping where the connector
+    meets its lanes; a cubic Bezier's jump there made the NAVSIM LQR tracker overshoot a turn's exit."""
+    p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
+    chord = float(np.hypot(*(p1 - p0)))
+    # Tangent length 1.05 x chord: the smallest peak curvature on a 90-degree turn (radius 0.85 x the arc's).
+    v0 = 1.05 * chord * np.array([math.cos(h0), math.sin(h0)])
+    v1 = 1.05 * chord * np.array([math.cos(h1), math.sin(h1)])
+    n = max(4, int(1.2 * chord / step) + 1)
     t = np.linspace(0, 1, n)[:, None]
-    pts = (1 - t) ** 3 * p0 + 3 * (1 - t) ** 2 * t * p1 + 3 * (1 - t) * t**2 * p2 + t**3 * p3
+    t3, t4, t5 = t**3, t**4, t**5
+    pts = (
+        (1 - 10 * t3 + 15 * t4 - 6 * t5) * p0
+        + (t - 6 * t3 + 8 * t4 - 3 * t5) * v0
+        + (-4 * t3 + 7 * t4 - 3 * t5) * v1
+        + (10 * t3 - 15 * t4 + 6 * t5) * p1
+    )
     return Path.from_points(pts)
 
 
@@ -317,7 +335,10 @@ def intersection_road(
     """
     b = _Builder()
     w = LANE_WIDTH
-    hw = n_lanes * w + 2.0  # half size of the intersection box
+    # Half size of the intersection box: the kerb corner 9 m beyond the outermost lane makes a right turn of radius
+    # ~10.75 m (connector peak ~9 m), taken at ~3.7 m/s; a 2 m margin made 3.75 m turns that NAVSIM's LQR tracker
+    # could not follow on the logged human's path (DAC and comfort failures; tests/unit/world/test_turn_realism.py).
+    hw = n_lanes * w + 9.0
     b.half_size = hw
     inbound: dict[int, list[str]] = {}
     outbound: dict[int, list[str]] = {}
@@ -352,7 +373,7 @@ def intersection_road(
             for i, j in pairs:
                 src, dst = b.lanes[inbound[a][i]], b.lanes[outbound[target][j]]
                 p0, p3 = src.path.xy[-1], dst.path.xy[0]
-                conn = bezier_path(p0, src.path.yaw[-1], p3, dst.path.yaw[0])
+                conn = connector_path(p0, src.path.yaw[-1], p3, dst.path.yaw[0])
                 cid = b.new_id()
                 b.lanes[cid] = Lane(cid, rbc, conn, "LANE_CONNECTOR", successors=[dst.id], light=f"tl{a}", turn=turn)
                 src.successors.append(cid)
