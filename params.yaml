@@ -47,7 +47,7 @@ world:
     command_mix: {left: 0.07, right: 0.08, stop: 0.27, straight: 0.58}  # ego intention per scene, tuned so frame commands land near the appendix
     test_fraction: 0.25   # share of scenes in the devkit val split
   navsim:
-    scenes: 8             # logs; a frame with 3 s history + 5 s future is a scene token (metric case); 4 -> 8 logs
+    scenes: 12            # logs; a frame with 3 s history + 5 s future is a scene token (metric case); 8 -> 12: more SFT data
     keyframes: 20         # 2 Hz frames per log
     width: 480            # per camera: 1/4 of nuPlan's 1920x1080 (crop fractions stay the real ones)
     height: 270
@@ -119,11 +119,15 @@ sft:
   mode: fast              # fast: train on labels (samples.parquet); detailed: on the P3-CoT (cot.parquet)
   max_train_samples: 0    # per source; 0 = the whole train split
   register: true          # register the final folder as a version of tracking.registered_model
+  text_warmup:            # text-only LM steps on the train prompts (video left out) + answers before SFT, so the
+    steps: 300            #   random tiny model learns the answer grammar (0 = off; paper profile: 0, Qwen writes JSON)
+    batch_size: 8
+    learning_rate: 3.0e-3 # AdamW; 5 % linear warm-up, then cosine to 0
   trainer:                # trl.SFTConfig verbatim (paper: AdamW, lr 2e-5, batch 8; 1 epoch nuScenes / 2 NAVSIM)
     learning_rate: 3.0e-3 # tiny random model from scratch (6e-3 and 1.2e-2 measured worse; paper: 2e-5 from a 3B)
     lr_scheduler_type: cosine
     warmup_steps: 5
-    num_train_epochs: 8     # tiny model: the format needs ~550 steps (paper: 1); docs/policy-sft-evaluate.md
+    num_train_epochs: 6     # tiny model after the text warm-up: 480 steps (paper: 1); docs/policy-sft-evaluate.md
     per_device_train_batch_size: 2  # more updates per epoch on the small embedded train split
     gradient_accumulation_steps: 1
     optim: adamw_torch

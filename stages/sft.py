@@ -1,7 +1,8 @@
 """sft: cold-start supervised fine-tuning of the base VLM on the P3 samples (TRL SFTTrainer, answer-only loss).
 
 Trains one model on the train splits of ``sft.sources`` in ``sft.mode`` (fast: labels only; detailed: the P3-CoT)
-with ``sft.trainer`` as ``trl.SFTConfig``. Checkpoints in ``models/sft-checkpoints`` (persisted by DVC) make a
+with ``sft.trainer`` as ``trl.SFTConfig``, after ``sft.text_warmup.steps`` text-only steps (tiny default; 0 at
+paper scale). Checkpoints in ``models/sft-checkpoints`` (persisted by DVC) make a
 rerun with the same inputs resume from the last one. MLflow: the resolved config, per-step loss / learning-rate
 curves, the final folder as the run's ``model`` artifact and (``sft.register``) a registered model version.
 
@@ -23,7 +24,14 @@ from autodrive_p3.config import Params, load_params, to_dict
 from autodrive_p3.data.sources import read_split
 from autodrive_p3.policy.model import load_policy
 from autodrive_p3.tracking import NullTracker, start_run, write_metrics
-from autodrive_p3.training.sft import TrackerCallback, build_trainer, fingerprint, resume_point, save_final
+from autodrive_p3.training.sft import (
+    TrackerCallback,
+    build_trainer,
+    fingerprint,
+    resume_point,
+    save_final,
+    text_warmup,
+)
 
 
 def _mean(xs: list[float]) -> float:
@@ -45,11 +53,27 @@ def main(params: Params) -> dict[str, float]:
     model, processor = load_policy(base)
     model.train()
     main_process = int(os.environ.get("RANK", "0")) == 0
-    resume = resume_point(ckpt, fingerprint(cfg.trainer, samples, base, {"mode": cfg.mode, "seed": common.seed}))
+    extra = {"mode": cfg.mode, "seed": common.seed, "text_warmup": to_dict(cfg.text_warmup)}
+    resume = resume_point(ckpt, fingerprint(cfg.trainer, samples, base, extra))
+    if cfg.text_warmup.steps and int(os.environ.get("WORLD_SIZE", "1")) > 1:
+        raise ValueError(
+            "params.yaml: sft.text_warmup.steps must be 0 under a multi-process launch (tiny default only)"
+        )
 
     logged = {"sft": to_dict(cfg), "model": to_dict(params.model), "common": to_dict(common)}
     run = start_run(params.tracking, "sft", logged) if main_process else contextlib.nullcontext(NullTracker())
     with run as tracker:
+        warm = []
+        if cfg.text_warmup.steps and resume is None:  # a checkpoint already holds the warmed-up weights
+            t1 = time.perf_counter()
+
+            def log_step(step: int, row: dict[str, float]) -> None:
+                tracker.log_metrics({f"warmup/{k}": v for k, v in row.items()}, step=step)
+                if step % 50 == 0 or step == cfg.text_warmup.steps:
+                    print(f"text warm-up {step}/{cfg.text_warmup.steps}: loss {row['loss']:.3f}", flush=True)
+
+            warm = text_warmup(model, processor, samples, cfg.text_warmup, cfg.mode, common.seed, on_step=log_step)
+            warm_s = time.perf_counter() - t1
         callback = TrackerCallback(tracker)
         trainer = build_trainer(
             model, processor, samples, cfg.trainer, ckpt, cfg.mode, common.seed, callbacks=[callback]
@@ -67,6 +91,14 @@ def main(params: Params) -> dict[str, float]:
             "samples": float(len(samples)),
             "seconds": time.perf_counter() - t0,
         }
+        if warm:
+            k = max(1, len(warm) // 5)
+            metrics |= {
+                "warmup_steps": float(len(warm)),
+                "warmup_loss_first": _mean([h["loss"] for h in warm[:k]]),
+                "warmup_loss_last": _mean([h["loss"] for h in warm[-k:]]),
+                "warmup_seconds": warm_s,
+            }
         if main_process:
             report = Path(common.reports_dir) / "sft"
             report.mkdir(parents=True, exist_ok=True)

@@ -16,6 +16,8 @@ model:
   base: /models/Qwen2.5-VL-3B-Instruct  # a LOCAL folder (checked by base_model, linked into models/base); edit the path
 sft:
   sources: [nuscenes]     # one model per benchmark (paper); run again with [navsim] and num_train_epochs 2
+  text_warmup:
+    steps: 0              # Qwen2.5-VL-3B-Instruct already writes JSON; the warm-up is for the random tiny model
   trainer:                # paper Table "hyperparameters", cold start: AdamW, lr 2e-5, batch 8, 1 epoch nuScenes
     learning_rate: 2.0e-5
     per_device_train_batch_size: 1  # x 8 GPUs (infra/accelerate/zero2.yaml) = batch 8

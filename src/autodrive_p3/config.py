@@ -317,6 +317,22 @@ class GRPOConfig:
 
 
 @dataclass(frozen=True)
+class TextWarmupConfig:
+    """Text-only language-model steps on the train prompts (without their video) and answers before SFT."""
+
+    steps: int  # 0 = off
+    batch_size: int
+    learning_rate: float  # AdamW, 5 % linear warm-up then cosine decay to 0
+
+    def __post_init__(self) -> None:
+        if self.steps < 0 or self.batch_size < 1 or not self.learning_rate > 0:
+            raise ValueError(
+                f"need steps >= 0, batch_size >= 1, learning_rate > 0; got {self.steps}, {self.batch_size}, "
+                f"{self.learning_rate}"
+            )
+
+
+@dataclass(frozen=True)
 class SFTConfig:
     """Cold-start SFT. ``trainer`` is ``trl.SFTConfig`` verbatim (checked by TRL when the stage builds it)."""
 
@@ -324,6 +340,7 @@ class SFTConfig:
     mode: Literal["fast", "detailed"]  # fast: labels only (samples.parquet); detailed: with CoT (cot.parquet)
     max_train_samples: int  # per source; 0 = the whole train split
     register: bool  # register the final model folder as a version of tracking.registered_model
+    text_warmup: TextWarmupConfig
     trainer: dict[str, Any]
 
     def __post_init__(self) -> None:

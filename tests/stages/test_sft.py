@@ -15,11 +15,13 @@ from tests.factories import tmp_params, write_fixture
 def test_sft_stage(tmp_path, monkeypatch):
     params = tmp_params(tmp_path, monkeypatch)
     trainer = {**params.sft.trainer, "max_steps": 3, "per_device_train_batch_size": 2}
-    params = dataclasses.replace(params, sft=dataclasses.replace(params.sft, trainer=trainer))
+    warmup = dataclasses.replace(params.sft.text_warmup, steps=2, batch_size=4)
+    params = dataclasses.replace(params, sft=dataclasses.replace(params.sft, trainer=trainer, text_warmup=warmup))
     write_fixture(tmp_path, n_train=3, n_test=1)
     base_model.main(params)
     metrics = sft.main(params)
     assert metrics["steps"] == 3 and metrics["samples"] == 6 and metrics["resumed_from_step"] == 0
+    assert metrics["warmup_steps"] == 2
     assert json.loads((tmp_path / "reports" / "sft" / "metrics.json").read_text()) == metrics
     assert (tmp_path / "reports" / "sft" / "curve.csv").read_text().count("\n") == 1 + 3
     load_policy(tmp_path / "models" / "sft")
@@ -30,6 +32,7 @@ def test_sft_stage(tmp_path, monkeypatch):
     )[0]
     assert [m.step for m in client.get_metric_history(run.info.run_id, "loss")] == [1, 2, 3]
     assert len(client.get_metric_history(run.info.run_id, "learning_rate")) == 3
+    assert [m.step for m in client.get_metric_history(run.info.run_id, "warmup/loss")] == [1, 2]
     assert run.data.params["sft.mode"] == "fast"
     version = client.get_model_version(params.tracking.registered_model, str(int(metrics["registered_version"])))
     assert version.run_id == run.info.run_id

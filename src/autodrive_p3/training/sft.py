@@ -7,6 +7,12 @@ batch is right-padded. Labels are -100 everywhere except the assistant answer an
 loss. TRL still owns the optimiser, schedule, logging and checkpoints (``params.yaml: sft.trainer`` is
 ``trl.SFTConfig`` verbatim), and ``accelerate launch`` + a DeepSpeed config scale the same code to 8 GPUs.
 
+Text warm-up (``sft.text_warmup``, embedded default only): a randomly initialised tiny model has to learn the
+answer grammar (six tags, JSON boxes, 2- or 3-vectors) from ~140 samples, which SFT alone did not teach it within
+minutes; a pretrained Qwen2.5-VL-3B already writes JSON. :func:`text_warmup` first trains the model as a plain
+language model on the same train samples with the video left out (the prompt text, loss on the answer only), a
+step at a fraction of an SFT step's cost; SFT then starts from a model that writes the format.
+
 Resuming: checkpoints go to ``<models_dir>/sft-checkpoints`` with a fingerprint of what was trained (the params,
 the training sample ids, the base model's config); a rerun with the same fingerprint continues from the last
 checkpoint, a changed one starts afresh.
@@ -16,6 +22,8 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
+import random
 import shutil
 from pathlib import Path
 from typing import Any
@@ -24,7 +32,7 @@ import torch
 from transformers import TrainerCallback
 from transformers.trainer_utils import get_last_checkpoint
 
-from autodrive_p3.data.prompts import Mode, encode, target_text
+from autodrive_p3.data.prompts import Mode, encode, messages, target_text
 from autodrive_p3.types import Sample
 
 IGNORE = -100
@@ -79,6 +87,67 @@ class P3Collator:
         if "mm_token_type_ids" in parts[0]:
             out["mm_token_type_ids"] = pad("mm_token_type_ids", 0)
         return out
+
+
+def text_example(processor, sample: Sample, mode: Mode) -> tuple[list[int], list[int]]:
+    """Token ids and labels of ``sample``'s conversation without its video part; labels on the answer only."""
+    tok = processor.tokenizer
+    conv = messages(sample, mode, with_answer=True)
+    conv[0]["content"] = [p for p in conv[0]["content"] if p["type"] == "text"]
+    ids = tok(processor.apply_chat_template(conv, tokenize=False), add_special_tokens=False).input_ids
+    answer = tok(target_text(sample, mode) + tok.eos_token, add_special_tokens=False).input_ids
+    tail = len(tok("\n", add_special_tokens=False).input_ids)
+    start = len(ids) - len(answer) - tail
+    if ids[start : start + len(answer)] != answer:
+        raise ValueError(f"{sample.sample_id}: the answer does not tokenize the same inside the conversation")
+    labels = [IGNORE] * len(ids)
+    labels[start : start + len(answer)] = answer
+    return ids, labels
+
+
+def text_warmup(model, processor, samples: list[Sample], cfg, mode: Mode, seed: int, on_step=None) -> list[dict]:
+    """``cfg.steps`` AdamW steps of text-only language modelling on ``samples`` (see the module docstring).
+
+    Batches of ``cfg.batch_size`` are drawn epoch by epoch from a seeded shuffle; the learning rate warms up
+    linearly over the first 5 % of the steps, then decays to 0 on a cosine. ``on_step(step, row)`` gets every step's
+    ``{"loss", "learning_rate"}``. Returns the per-step history.
+    """
+    examples = [text_example(processor, s, mode) for s in samples]
+    pad = processor.tokenizer.pad_token_id
+    device = next(model.parameters()).device
+    torch.manual_seed(seed)
+    rng = random.Random(seed)
+    warm = max(1, cfg.steps // 20)
+
+    def lr_at(step: int) -> float:
+        if step < warm:
+            return cfg.learning_rate * (step + 1) / warm
+        return cfg.learning_rate * 0.5 * (1 + math.cos(math.pi * (step - warm) / max(1, cfg.steps - warm)))
+
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.learning_rate, weight_decay=0.0)
+    model.train()
+    order: list[int] = []
+    history = []
+    for step in range(cfg.steps):
+        while len(order) < cfg.batch_size:  # the next epoch's shuffle follows the rest of this one
+            order += rng.sample(range(len(examples)), len(examples))
+        batch, order = [examples[i] for i in order[: cfg.batch_size]], order[cfg.batch_size :]
+        width = max(len(ids) for ids, _ in batch)
+        ids = torch.tensor([a + [pad] * (width - len(a)) for a, _ in batch], device=device)
+        labels = torch.tensor([b + [IGNORE] * (width - len(b)) for _, b in batch], device=device)
+        mask = torch.tensor([[1] * len(a) + [0] * (width - len(a)) for a, _ in batch], device=device)
+        for group in opt.param_groups:
+            group["lr"] = lr_at(step)
+        loss = model(input_ids=ids, attention_mask=mask, labels=labels).loss
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+        opt.step()
+        opt.zero_grad(set_to_none=True)
+        row = {"loss": float(loss.detach()), "learning_rate": lr_at(step)}
+        history.append({"step": step + 1, **row})
+        if on_step is not None:
+            on_step(step + 1, row)
+    return history
 
 
 class TrackerCallback(TrainerCallback):

@@ -6,11 +6,19 @@ import pytest
 import torch
 from transformers import TrainerCallback
 
-from autodrive_p3.config import load_params
+from autodrive_p3.config import TextWarmupConfig, load_params
 from autodrive_p3.data.prompts import MODES, prompt_text, target_text
 from autodrive_p3.policy.model import load_policy
 from autodrive_p3.policy.tiny import save_tiny
-from autodrive_p3.training.sft import IGNORE, P3Collator, build_trainer, fingerprint, resume_point
+from autodrive_p3.training.sft import (
+    IGNORE,
+    P3Collator,
+    build_trainer,
+    fingerprint,
+    resume_point,
+    text_example,
+    text_warmup,
+)
 from tests.factories import make_samples
 
 
@@ -37,6 +45,35 @@ def test_labels_cover_exactly_the_answer_and_end_of_turn(world, mode):
         assert tok.decode(labels[labels != IGNORE]) == target_text(s, mode) + "<|im_end|>"
     assert batch["video_grid_thw"].tolist() == [[3, 18, 32], [2, 12, 48]]
     assert (batch["labels"][batch["attention_mask"] == 0] == IGNORE).all()  # padding is never trained
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_text_example_is_the_conversation_without_its_video(world, mode):
+    root, samples, base = world
+    _, processor = load_policy(base)
+    tok = processor.tokenizer
+    for s in samples[1:3]:
+        ids, labels = text_example(processor, s, mode)
+        assert len(ids) == len(labels)
+        assert tok.convert_tokens_to_ids("<|video_pad|>") not in ids
+        assert prompt_text(s, mode) in tok.decode(ids)
+        assert tok.decode([t for t in labels if t != IGNORE]) == target_text(s, mode) + "<|im_end|>"
+
+
+def test_text_warmup_lowers_the_answer_loss_deterministically(world):
+    root, samples, base = world
+    cfg = TextWarmupConfig(steps=12, batch_size=3, learning_rate=3e-3)
+    runs = []
+    for _ in range(2):
+        model, processor = load_policy(base)
+        before = model.lm_head.weight.detach().clone()
+        runs.append(text_warmup(model, processor, samples, cfg, "fast", seed=0))
+        assert not torch.equal(before, model.lm_head.weight.detach())
+    history = runs[0]
+    assert [h["step"] for h in history] == list(range(1, 13))
+    assert history[-1]["loss"] < 0.8 * history[0]["loss"]
+    assert history[0]["learning_rate"] == 3e-3 and history[-1]["learning_rate"] < 1e-4  # 1-step warm-up, cosine
+    assert runs[0] == runs[1]  # same seed, same batches and losses
 
 
 def test_two_steps_change_the_parameters(world, tmp_path):
