@@ -38,6 +38,22 @@ from autodrive_p3.types import Sample
 IGNORE = -100
 
 
+def answer_labels(tokenizer, ids: list[int], sample: Sample, mode: Mode) -> list[int]:
+    """Labels of a whole conversation's token ``ids``: the answer and its ``<|im_end|>``, IGNORE elsewhere.
+
+    The conversation must end with exactly the answer as it tokenizes on its own, then the template's final line
+    break (not trained); anything else is an error naming the sample.
+    """
+    answer = tokenizer(target_text(sample, mode) + tokenizer.eos_token, add_special_tokens=False).input_ids
+    tail = tokenizer("\n", add_special_tokens=False).input_ids  # after the final <|im_end|>
+    start = len(ids) - len(answer) - len(tail)
+    if ids[start : start + len(answer)] != answer or ids[len(ids) - len(tail) :] != tail:
+        raise ValueError(f"{sample.sample_id}: the answer does not tokenize the same inside the conversation")
+    labels = [IGNORE] * len(ids)
+    labels[start : start + len(answer)] = answer
+    return labels
+
+
 class P3Collator:
     """Sample rows -> model inputs with answer-only labels. ``root``: where the frame paths are relative to."""
 
@@ -45,27 +61,12 @@ class P3Collator:
         self.processor = processor
         self.mode = mode
         self.root = root
-        tok = processor.tokenizer
-        self.pad_id = tok.pad_token_id
-        self.tail = tok("\n", add_special_tokens=False).input_ids  # after the final <|im_end|>, not trained
-
-    def answer_ids(self, sample: Sample) -> list[int]:
-        text = target_text(sample, self.mode) + self.processor.tokenizer.eos_token
-        return self.processor.tokenizer(text, add_special_tokens=False).input_ids
+        self.pad_id = processor.tokenizer.pad_token_id
 
     def encode_one(self, sample: Sample) -> dict[str, torch.Tensor]:
         batch = encode(self.processor, [sample], self.mode, self.root, with_answer=True)
-        ids = batch["input_ids"][0]
-        answer = self.answer_ids(sample)
-        start = len(ids) - len(answer) - len(self.tail)
-        if (
-            ids[start : start + len(answer)].tolist() != answer
-            or ids[len(ids) - len(self.tail) :].tolist() != self.tail
-        ):
-            raise ValueError(f"{sample.sample_id}: the answer does not tokenize the same inside the conversation")
-        labels = torch.full_like(ids, IGNORE)
-        labels[start : start + len(answer)] = ids[start : start + len(answer)]
-        return {**{k: v for k, v in batch.items()}, "labels": labels[None]}
+        labels = answer_labels(self.processor.tokenizer, batch["input_ids"][0].tolist(), sample, self.mode)
+        return {**{k: v for k, v in batch.items()}, "labels": torch.tensor([labels])}
 
     def __call__(self, rows: list[dict[str, Any]]) -> dict[str, torch.Tensor]:
         parts = [self.encode_one(r if isinstance(r, Sample) else Sample.from_row(r)) for r in rows]
@@ -91,18 +92,11 @@ class P3Collator:
 
 def text_example(processor, sample: Sample, mode: Mode) -> tuple[list[int], list[int]]:
     """Token ids and labels of ``sample``'s conversation without its video part; labels on the answer only."""
-    tok = processor.tokenizer
     conv = messages(sample, mode, with_answer=True)
     conv[0]["content"] = [p for p in conv[0]["content"] if p["type"] == "text"]
+    tok = processor.tokenizer
     ids = tok(processor.apply_chat_template(conv, tokenize=False), add_special_tokens=False).input_ids
-    answer = tok(target_text(sample, mode) + tok.eos_token, add_special_tokens=False).input_ids
-    tail = len(tok("\n", add_special_tokens=False).input_ids)
-    start = len(ids) - len(answer) - tail
-    if ids[start : start + len(answer)] != answer:
-        raise ValueError(f"{sample.sample_id}: the answer does not tokenize the same inside the conversation")
-    labels = [IGNORE] * len(ids)
-    labels[start : start + len(answer)] = answer
-    return ids, labels
+    return ids, answer_labels(tok, ids, sample, mode)
 
 
 def text_warmup(model, processor, samples: list[Sample], cfg, mode: Mode, seed: int, on_step=None) -> list[dict]:
