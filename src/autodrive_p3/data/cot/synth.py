@@ -62,68 +62,67 @@ def synthesize(samples: Sequence[Sample], teacher: Teacher, checks: CotChecks) -
         tokens["cached_responses"] += int(out.cached)
         tokens["responses"] += 1
 
+    def with_retries(pending: list[Sample], call, judge, first_try_of) -> dict[str, Any]:
+        """Ask ``call(pending, attempt)`` again for the samples that fail, up to ``checks.max_attempts`` times.
+
+        ``judge(sample, text)`` -> (reason or None, result); a teacher error is the reason ``teacher:<error>``.
+        ``first_try_of(reason)`` counts the first attempt. Returns {sample_id: result} of the samples that pass;
+        the others go to ``dropped`` with their last reason.
+        """
+        passed: dict[str, Any] = {}
+        last_reason: dict[str, str] = {}
+        for attempt in range(checks.max_attempts):
+            if not pending:
+                break
+            retry = []
+            for s, out in zip(pending, call(pending, attempt), strict=True):
+                account(out)
+                reason, result = (f"teacher:{out.error}", None) if out.text is None else judge(s, out.text)
+                if attempt == 0:
+                    first_try_of(reason)
+                if reason is None:
+                    passed[s.sample_id] = result
+                else:
+                    attempts_failed[reason] += 1
+                    last_reason[s.sample_id] = reason
+                    retry.append(s)
+            pending = retry
+        dropped.update({s.sample_id: last_reason[s.sample_id] for s in pending})
+        return passed
+
     # Stage 1: perception.
-    perceived: dict[str, Perceived] = {}
-    pending = list(samples)
-    last_reason: dict[str, str] = {}
-    for attempt in range(checks.max_attempts):
-        if not pending:
-            break
-        outs = teacher.perception(pending, attempt)
-        retry = []
-        for s, out in zip(pending, outs, strict=True):
-            account(out)
-            if out.text is None:
-                reason, result = f"teacher:{out.error}", None
-            else:
-                reason, result = check_perception(out.text, s, checks.iou_threshold)
-            if attempt == 0:
-                first_try["perception_pass" if reason is None else "perception_fail"] += 1
-            if result is not None:
-                perceived[s.sample_id] = result
-            else:
-                attempts_failed[reason] += 1
-                last_reason[s.sample_id] = reason
-                retry.append(s)
-        pending = retry
-    dropped.update({s.sample_id: last_reason[s.sample_id] for s in pending})
+    def first_perception(reason: str | None) -> None:
+        first_try["perception_pass" if reason is None else "perception_fail"] += 1
+
+    perceived: dict[str, Perceived] = with_retries(
+        list(samples),
+        teacher.perception,
+        lambda s, text: check_perception(text, s, checks.iou_threshold),
+        first_perception,
+    )
 
     # Stage 2: prediction + planning, fed only with the perception result.
-    kept: dict[str, Sample] = {}
-    pending = [s for s in samples if s.sample_id in perceived]
-    for attempt in range(checks.max_attempts):
-        if not pending:
-            break
-        outs = teacher.prediction_planning(pending, [perceived[s.sample_id] for s in pending], attempt)
-        retry = []
-        for s, out in zip(pending, outs, strict=True):
-            account(out)
-            p = perceived[s.sample_id]
-            answer = None
-            if out.text is None:
-                reason = f"teacher:{out.error}"
-            else:
-                chain = assemble(p.think, p.answer, out.text)
-                reason, answer = check_chain(chain, s, p.objects, checks.iou_threshold, checks.trajectory_tol_m)
-            if attempt == 0:
-                stage = (reason or "").split(":")[0]
-                first_try[
-                    "prediction_pass" if stage not in ("prediction", "format", "teacher") else "prediction_fail"
-                ] += 1
-                first_try["planning_pass" if reason is None else "planning_fail"] += 1
-            if reason is None:
-                kept[s.sample_id] = dataclasses.replace(
-                    s,
-                    think_perception=p.think,
-                    think_prediction=answer.think_prediction,
-                    think_planning=answer.think_planning,
-                )
-            else:
-                attempts_failed[reason] += 1
-                last_reason[s.sample_id] = reason
-                retry.append(s)
-        pending = retry
-    dropped.update({s.sample_id: last_reason[s.sample_id] for s in pending})
+    def prediction_planning(pending: list[Sample], attempt: int) -> list[StageOutput]:
+        return teacher.prediction_planning(pending, [perceived[s.sample_id] for s in pending], attempt)
+
+    def judge_chain(s: Sample, text: str) -> tuple[str | None, Sample | None]:
+        p = perceived[s.sample_id]
+        reason, answer = check_chain(assemble(p.think, p.answer, text), s, p.objects, checks.iou_threshold,
+                                     checks.trajectory_tol_m)  # fmt: skip
+        if reason is not None:
+            return reason, None
+        return None, dataclasses.replace(
+            s, think_perception=p.think, think_prediction=answer.think_prediction, think_planning=answer.think_planning
+        )
+
+    def first_chain(reason: str | None) -> None:
+        stage = (reason or "").split(":")[0]
+        first_try["prediction_pass" if stage not in ("prediction", "format", "teacher") else "prediction_fail"] += 1
+        first_try["planning_pass" if reason is None else "planning_fail"] += 1
+
+    kept: dict[str, Sample] = with_retries(
+        [s for s in samples if s.sample_id in perceived], prediction_planning, judge_chain, first_chain
+    )
 
     ordered = [kept[s.sample_id] for s in samples if s.sample_id in kept]
     return CotResult(ordered, dropped, _report(samples, ordered, dropped, attempts_failed, first_try, tokens))
