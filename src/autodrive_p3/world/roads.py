@@ -178,7 +178,8 @@ def connector_path(p0, h0: float, p1, h1: float, step: float = 1.0) -> Path:
     meets its lanes; a cubic Bezier's jump there made the NAVSIM LQR tracker overshoot a turn's exit."""
     p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
     chord = float(np.hypot(*(p1 - p0)))
-    # Tangent length 1.05 x chord: the smallest peak curvature on a 90-degree turn (radius 0.85 x the arc's).
+    # Tangent length 1.05 x chord: peak curvature of a 90-degree turn within 0.5 % of the lowest (1.075 x chord);
+    # the tightest radius is then 0.85 x the circular arc's.
     v0 = 1.05 * chord * np.array([math.cos(h0), math.sin(h0)])
     v1 = 1.05 * chord * np.array([math.cos(h1), math.sin(h1)])
     n = max(4, int(1.2 * chord / step) + 1)
