@@ -22,6 +22,7 @@ stages:
       - ${common.data_dir}/${build_data.navsim_root}
     params:
       - common.data_dir
+      - common.seed
       - build_data
     outs:
       - ${common.data_dir}/p3/nuscenes/samples.parquet

@@ -75,6 +75,8 @@ build_data:
   large_vehicle_length_m: 6.5     # NAVSIM has one "vehicle" class: longer boxes are labelled truck
   jpeg_quality: 90                # stored 448x252 / 672x168 model-input frames
   workers: 1                      # processes building nuScenes scenes in parallel (same output for any value)
+  val_fraction: 0.0               # share of train scenes / logs held out as split "val" (demo profile: recipe and
+                                  #   checkpoint choices are made there, never on test); 0 = no val split
   command:
     lateral_m: 2.0                # |x| at 3 s >= this: right (x > 0) / left (x < 0), as ST-P3
     stop_distance_m: 1.0          # ego moves less than this in 3 s: stop
@@ -186,7 +188,8 @@ grpo:
   sources: [nuscenes]     # benchmarks in the RL set (paper: one model per benchmark; NAVSIM adds the PDMS term)
   mode: fast              # prompt mode: fast reads samples.parquet, detailed the verified P3-CoT (cot.parquet)
   max_train_samples: 4    # per source; 0 = the whole train split
-  eval_samples: 2         # per source, test-split prompts whose reward is measured before and after GRPO; 0 = skip
+  eval_samples: 2         # per source, held-out prompts whose reward is measured before and after GRPO; 0 = skip
+  eval_split: test        # held-out prompts from this split (demo profile: val, so that no choice looks at test)
   collapse_kl: 1.0        # a logged KL above this flags the run as collapsed (no-KL study); the run goes on
   collapse_drop: 0.5      # ... as does a 3-step running-mean reward 50 % below its best
   pdms_workers: 2         # processes scoring a batch's NAVSIM PDMS terms (one trajectory per scorer call)

@@ -4,7 +4,8 @@ For nuScenes, every ``build_data.nuscenes_splits`` entry (P3 split -> devkit spl
 ``${common.data_dir}/${build_data.nuscenes_root}`` (version ``build_data.nuscenes_version``) is read with the official
 nuscenes-devkit; for NAVSIM every ``build_data.navsim_splits`` entry (P3 split -> ``navsim_logs`` folder) of
 ``${common.data_dir}/${build_data.navsim_root}``. Labels follow ``build_data.{command,keyobjects,action}``
-(see ``autodrive_p3.data.keyobjects``). The same functions back ``autodrive-p3 build nuscenes|navsim``.
+(see ``autodrive_p3.data.keyobjects``). ``build_data.val_fraction`` of the train scenes / logs become split ``val``
+(held out for recipe and checkpoint choices; ``data.build.hold_out_val``). The same functions back ``autodrive-p3 build nuscenes|navsim``.
 
 Reads:  ${common.data_dir}/${build_data.nuscenes_root}, ${common.data_dir}/${build_data.navsim_root}
 Writes: ${common.data_dir}/p3/nuscenes/{samples.parquet,occupancy.parquet,frames/},
@@ -40,6 +41,8 @@ def main(params: Params) -> dict[str, float]:
                 out / "frames",
                 rules,
                 workers=cfg.workers,
+                val_fraction=cfg.val_fraction,
+                seed=params.common.seed,
             )
         else:
             build = navsim_to_files(
@@ -50,6 +53,8 @@ def main(params: Params) -> dict[str, float]:
                 rules,
                 cfg.navsim_frame_interval,
                 cfg.large_vehicle_length_m,
+                val_fraction=cfg.val_fraction,
+                seed=params.common.seed,
             )
         seconds = time.perf_counter() - t0
         n = len(build.samples)

@@ -172,6 +172,7 @@ class BuildDataConfig:
     large_vehicle_length_m: float  # NAVSIM "vehicle" boxes longer than this are trucks
     jpeg_quality: int  # of the stored model-input frames
     workers: int  # processes building nuScenes scenes in parallel (same output for any value)
+    val_fraction: float  # share of the train split's scenes / logs held out as split "val" (recipe choices)
     command: CommandRule
     keyobjects: KeyObjectRule
     action: ActionRule
@@ -189,6 +190,8 @@ class BuildDataConfig:
             raise ValueError(f"workers must be >= 1, got {self.workers}")
         if not 1 <= self.jpeg_quality <= 100:
             raise ValueError(f"jpeg_quality must be in 1..100, got {self.jpeg_quality}")
+        if not 0.0 <= self.val_fraction < 1.0:
+            raise ValueError(f"val_fraction must be in [0, 1), got {self.val_fraction}")
 
 
 @dataclass(frozen=True)
@@ -270,7 +273,8 @@ class GRPOConfig:
     sources: tuple[str, ...]  # benchmarks in the RL set (the SFT model's prompts), trained as one dataset
     mode: Literal["fast", "detailed"]  # prompt mode; detailed reads cot.parquet, fast samples.parquet
     max_train_samples: int  # per source; 0 = the whole train split
-    eval_samples: int  # per source, held-out (test split) prompts scored before and after; 0 = skip
+    eval_samples: int  # per source, held-out prompts scored before and after (and every eval_steps); 0 = skip
+    eval_split: Literal["val", "test"]  # where the held-out prompts come from (demo: val, so no choice sees test)
     collapse_kl: float  # a logged KL above this flags the run as collapsed (the no-KL study); never stops it
     collapse_drop: float  # ... as does a reward falling this fraction below its best running mean
     pdms_workers: int  # processes scoring the NAVSIM PDMS term of a batch (1 = in the trainer process)
