@@ -3,8 +3,8 @@
 The variant (``grpo.variants``: P3-GRPO ``p3`` and the paper's ablations) overrides reward weights, TRL settings
 (``grpo.trainer`` -> ``trl.GRPOConfig``) or the prompt (no history, image only). Rewards are
 ``autodrive_p3.rewards`` with ``params.rewards`` weights; NAVSIM rows add the PDMS term against their metric
-case. The held-out reward (test split, ``grpo.eval_samples`` prompts per source, same rewards and group size) is
-measured before and after. A collapse (KL or reward, ``grpo.collapse_*``) is flagged and logged, never fatal.
+case. The held-out reward (``grpo.eval_split``, ``grpo.eval_samples`` prompts per source, same rewards and group
+size) is measured before and after, and every ``trainer.eval_steps`` with ``trainer.eval_strategy: steps``. A collapse (KL or reward, ``grpo.collapse_*``) is flagged and logged, never fatal.
 Checkpoints every ``save_steps`` go to ``models/grpo-checkpoints/<variant>`` (kept by DVC, logged to MLflow); a
 rerun resumes from the last one.
 
@@ -79,7 +79,7 @@ def main(params: Params, variant: str | None = None) -> dict[str, float]:
     models, report = Path(common.models_dir), Path(common.reports_dir) / "grpo" / variant
     sft, out, ckpt = models / "sft", models / "grpo" / variant, models / "grpo-checkpoints" / variant
     train_samples = _samples(params, "train", cfg.max_train_samples)
-    held_samples = _samples(params, "test", cfg.eval_samples) if cfg.eval_samples else []
+    held_samples = _samples(params, cfg.eval_split, cfg.eval_samples) if cfg.eval_samples else []
     train = grpo_rows(train_samples, cfg.mode, v["history"], v["video"])
     held = grpo_rows(held_samples, cfg.mode, v["history"], v["video"])
     if not train:

@@ -236,6 +236,10 @@ CURVE_KEYS = {
 }
 
 
+def _is_eval_component(key: str) -> bool:
+    return key.startswith("eval_rewards/") and key.endswith("/mean")
+
+
 def curve_row(logs: dict[str, float], reward_names: Sequence[str]) -> dict[str, float]:
     """Our per-step curve values from one TRL log dict; ``parse_failures`` = 1 - mean format reward.
 
@@ -295,7 +299,17 @@ class CurveCallback(TrainerCallback):
         self.rows: list[dict[str, float]] = []
 
     def on_log(self, args, state, control, logs=None, **kwargs):
-        row = curve_row(logs or {}, self.reward_names)
+        logs = logs or {}
+        if "eval_reward" in logs:  # a held-out evaluation during training (trainer eval_strategy: steps)
+            held = {"heldout/reward": float(logs["eval_reward"])}
+            held.update({f"heldout/{k.split('/')[1]}": float(v) for k, v in logs.items() if _is_eval_component(k)})
+            self.tracker.log_metrics(held, step=state.global_step)
+            if self.rows and self.rows[-1]["step"] == state.global_step:
+                self.rows[-1].update(held)
+            else:
+                self.rows.append({"step": state.global_step, **held})
+            return
+        row = curve_row(logs, self.reward_names)
         if "reward/total" not in row:  # the end-of-training summary log
             return
         row["collapsed"] = float(self.detector.update(state.global_step, row))
