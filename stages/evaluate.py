@@ -5,6 +5,8 @@ backend: hf in process, or openai = a vLLM server of that folder) or a baseline 
 ``ego_mlp`` trained here on the train split, ``gt``). Scoring (``autodrive_p3.evaluation.scoring``): nuScenes L2 /
 collision in ST-P3 and UniAD conventions, NAVSIM PDMS v1 and EPDMS v2 (human filter off / on), perception and
 prediction scores, unparsable rate (unparsable answers are planned by the constant-velocity fallback), latency.
+A GRPO variant's model (``grpo/<variant>``) answers the prompts it was trained on: no history for no_history, the
+last frame as one image for image_only.
 
 Reads:  ${common.models_dir}/<model>, ${common.data_dir}/p3/<benchmark>/samples.parquet (test, train for ego_mlp),
         ${common.data_dir}/p3/nuscenes/occupancy.parquet, NAVSIM metric cases (evaluate.navsim_cases)
@@ -48,7 +50,19 @@ def make_policy(name: str, params: Params):
     if name in BASELINES:
         return BaselinePolicy(name)
     folder = Path(common.models_dir) / name
-    return make_backend(generation_config(params, folder), folder)
+    return make_backend(generation_config(params, folder), folder, image_only=not prompt_inputs(name, params)[1])
+
+
+def prompt_inputs(name: str, params: Params) -> tuple[bool, bool]:
+    """(history, video) of the prompts ``name`` was trained on: a GRPO variant's, else the full prompt.
+
+    The no_history and image_only ablations are scored on the input they were trained with (paper Table 5).
+    """
+    variant = name.removeprefix("grpo/")
+    if name.startswith("grpo/") and variant in params.grpo.variants:
+        v = params.grpo.resolve(variant)
+        return bool(v["history"]), bool(v["video"])
+    return True, True
 
 
 def generation_config(params: Params, folder: Path):
@@ -86,8 +100,10 @@ def main(params: Params) -> dict[str, float]:
             results[name] = {}
             if hasattr(policy, "cfg"):  # a model: the generation budget it ran with
                 results[name]["max_new_tokens"] = policy.cfg.max_new_tokens
+            history, _ = prompt_inputs(name, params)
             for bench, samples in tests.items():
-                generations = policy.generate(samples, cfg.mode)
+                shown = samples if history else [dataclasses.replace(s, history=()) for s in samples]
+                generations = policy.generate(shown, cfg.mode)
                 rows = score_answers(samples, generations, policy.perceives)
                 metrics = summary(rows)
                 if bench == "nuscenes":

@@ -58,3 +58,11 @@ def test_zero_max_new_tokens_is_derived_from_the_train_answers(tmp_path, monkeyp
     assert evaluate.generation_config(params, folder).max_new_tokens == expected > 16
     fixed = dataclasses.replace(params.evaluate, generation=dataclasses.replace(gen, max_new_tokens=5))
     assert evaluate.generation_config(dataclasses.replace(params, evaluate=fixed), folder).max_new_tokens == 5
+
+
+def test_grpo_variants_are_scored_on_the_prompts_they_were_trained_on(tmp_path):
+    params = tmp_params(tmp_path)
+    assert evaluate.prompt_inputs("sft", params) == (True, True)
+    assert evaluate.prompt_inputs("grpo/p3", params) == (True, True)
+    assert evaluate.prompt_inputs("grpo/no_history", params) == (False, True)
+    assert evaluate.prompt_inputs("grpo/image_only", params) == (True, False)

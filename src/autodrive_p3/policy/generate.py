@@ -57,13 +57,25 @@ class Backend(Protocol):
     def generate(self, samples: list[Sample], mode: Mode) -> list[Generation]: ...
 
 
-def user_messages(text: str) -> list[dict]:
-    return [{"role": "user", "content": [{"type": "video"}, {"type": "text", "text": text}]}]
+def user_messages(text: str, part: str = "video") -> list[dict]:
+    return [{"role": "user", "content": [{"type": part}, {"type": "text", "text": text}]}]
 
 
-def hf_generate(model, processor, texts: list[str], clips: list[list[Image.Image]], cfg: GenerationConfig):
-    """One batched ``generate`` call: user prompt texts + clips -> ``[(answer text, new token count)]``."""
-    batch = encode_clips(processor, [user_messages(t) for t in texts], clips, generation=True)
+def hf_generate(
+    model, processor, texts: list[str], clips: list[list[Image.Image]], cfg: GenerationConfig, image: bool = False
+):
+    """One batched ``generate`` call: user prompt texts + clips -> ``[(answer text, new token count)]``.
+
+    ``image``: each clip's last frame as one image part instead of the video (the image-only ablation's input,
+    as ``training.grpo.grpo_rows`` builds it).
+    """
+    if image:
+        convs = [user_messages(t, "image") for t in texts]
+        rendered = [processor.apply_chat_template(c, tokenize=False, add_generation_prompt=True) for c in convs]
+        processor.tokenizer.padding_side = "left"
+        batch = processor(text=rendered, images=[c[-1] for c in clips], padding=True, return_tensors="pt")
+    else:
+        batch = encode_clips(processor, [user_messages(t) for t in texts], clips, generation=True)
     batch = batch.to(model.device)
     sampling = (
         {"do_sample": False}
@@ -87,8 +99,11 @@ class HFBackend:
     name = "hf"
     perceives = True
 
-    def __init__(self, model, processor, cfg: GenerationConfig, root: str | Path = ".") -> None:
+    def __init__(
+        self, model, processor, cfg: GenerationConfig, root: str | Path = ".", image_only: bool = False
+    ) -> None:
         self.model, self.processor, self.cfg, self.root = model.eval(), processor, cfg, root
+        self.image_only = image_only  # the last frame as one image (a model trained by the image_only variant)
 
     def generate(self, samples: list[Sample], mode: Mode) -> list[Generation]:
         if self.cfg.temperature > 0:
@@ -107,6 +122,7 @@ class HFBackend:
                     [prompt_text(s, mode) for s in chunk],
                     [load_frames(s, self.root) for s in chunk],
                     self.cfg,
+                    image=self.image_only,
                 )
                 per = (time.perf_counter() - t0) / len(chunk)
                 for i, s, (text, n) in zip(idx[k : k + self.cfg.batch_size], chunk, answers, strict=True):
@@ -184,12 +200,19 @@ class OpenAIBackend:
             return list(pool.map(lambda s: self._one(client, s, mode), samples))
 
 
-def make_backend(cfg: GenerationConfig, model_dir: str | Path, root: str | Path = ".") -> Backend:
-    """The configured backend; ``hf`` loads ``model_dir`` (GPU if available), ``openai`` expects it served."""
+def make_backend(
+    cfg: GenerationConfig, model_dir: str | Path, root: str | Path = ".", image_only: bool = False
+) -> Backend:
+    """The configured backend; ``hf`` loads ``model_dir`` (GPU if available), ``openai`` expects it served.
+
+    ``image_only``: prompts carry the clip's last frame as one image (hf only).
+    """
     if cfg.backend == "openai":
+        if image_only:
+            raise GenerationError("image-only prompts (the image_only variant) are served by the hf backend only")
         return OpenAIBackend(cfg, root)
     from autodrive_p3.policy.model import load_policy
 
     device = "cuda" if torch.cuda.is_available() else None
     model, processor = load_policy(model_dir, dtype=torch.bfloat16 if device else None, device=device)
-    return HFBackend(model, processor, cfg, root)
+    return HFBackend(model, processor, cfg, root, image_only)

@@ -124,3 +124,20 @@ def test_openai_backend_reports_server_errors(world):
         cfg = replace(CFG, backend="openai", base_url=server.url)
         with pytest.raises(GenerationError, match=f"{samples[0].sample_id}: HTTP 400"):
             OpenAIBackend(cfg, root).generate(samples[:1], "fast")
+
+
+def test_hf_image_only_prompts_carry_one_image_not_the_clip(world):
+    root, samples, model, processor = world
+    grids = []
+    hook = model.model.visual.register_forward_pre_hook(
+        lambda mod, args, kwargs: grids.append(kwargs["grid_thw"].tolist()), with_kwargs=True
+    )
+    try:
+        out = HFBackend(model, processor, CFG, root, image_only=True).generate(samples[:2], "fast")
+        clip = HFBackend(model, processor, CFG, root).generate(samples[:2], "fast")
+    finally:
+        hook.remove()
+    assert [g.sample_id for g in out] == [s.sample_id for s in samples[:2]] == [g.sample_id for g in clip]
+    # image: one 448x252 frame = (1 temporal, 18 x 32 patches of 14 px); video: 6 frames = 3 temporal groups
+    assert grids[0] == [[1, 18, 32], [1, 18, 32]]
+    assert grids[-1] == [[3, 18, 32], [3, 18, 32]]
