@@ -84,6 +84,8 @@ stages:
       - src/autodrive_p3/training/sft.py
       - src/autodrive_p3/data/prompts.py
       - src/autodrive_p3/data/sources.py
+      - src/autodrive_p3/data/ego_motion.py
+      - src/autodrive_p3/data/keyobjects.py
       - src/autodrive_p3/policy/model.py
       - ${common.models_dir}/base
       - ${common.data_dir}/p3/nuscenes/samples.parquet
@@ -91,6 +93,7 @@ stages:
     params:
       - common.seed
       - sft
+      - build_data.command
     outs:
       - ${common.models_dir}/sft
       - ${common.models_dir}/sft-checkpoints:

@@ -125,6 +125,7 @@ sft:
     steps: 300            #   random tiny model learns the answer grammar (0 = off; paper profile: 0, Qwen writes JSON)
     batch_size: 8
     learning_rate: 3.0e-3 # AdamW; 5 % linear warm-up, then cosine to 0
+    ego_motion_fraction: 0.0  # share of each batch that is fresh synthetic ego motion (data/ego_motion.py; demo: 0.5)
   trainer:                # trl.SFTConfig verbatim (paper: AdamW, lr 2e-5, batch 8; 1 epoch nuScenes / 2 NAVSIM)
     learning_rate: 3.0e-3 # tiny random model from scratch (6e-3 and 1.2e-2 measured worse; paper: 2e-5 from a 3B)
     lr_scheduler_type: cosine

@@ -72,7 +72,9 @@ def main(params: Params) -> dict[str, float]:
                 if step % 50 == 0 or step == cfg.text_warmup.steps:
                     print(f"text warm-up {step}/{cfg.text_warmup.steps}: loss {row['loss']:.3f}", flush=True)
 
-            warm = text_warmup(model, processor, samples, cfg.text_warmup, cfg.mode, common.seed, on_step=log_step)
+            warm = text_warmup(
+                model, processor, samples, cfg.text_warmup, cfg.mode, common.seed, log_step, params.build_data.command
+            )
             warm_s = time.perf_counter() - t1
         callback = TrackerCallback(tracker)
         trainer = build_trainer(

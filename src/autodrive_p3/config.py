@@ -327,8 +327,11 @@ class TextWarmupConfig:
     steps: int  # 0 = off
     batch_size: int
     learning_rate: float  # AdamW, 5 % linear warm-up then cosine decay to 0
+    ego_motion_fraction: float  # share of each batch drawn from synthetic ego motions (data/ego_motion.py)
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.ego_motion_fraction < 1.0:
+            raise ValueError(f"ego_motion_fraction must be in [0, 1), got {self.ego_motion_fraction}")
         if self.steps < 0 or self.batch_size < 1 or not self.learning_rate > 0:
             raise ValueError(
                 f"need steps >= 0, batch_size >= 1, learning_rate > 0; got {self.steps}, {self.batch_size}, "

@@ -99,14 +99,20 @@ def text_example(processor, sample: Sample, mode: Mode) -> tuple[list[int], list
     return ids, answer_labels(tok, ids, sample, mode)
 
 
-def text_warmup(model, processor, samples: list[Sample], cfg, mode: Mode, seed: int, on_step=None) -> list[dict]:
+def text_warmup(
+    model, processor, samples: list[Sample], cfg, mode: Mode, seed: int, on_step=None, rule=None
+) -> list[dict]:
     """``cfg.steps`` AdamW steps of text-only language modelling on ``samples`` (see the module docstring).
 
-    Batches of ``cfg.batch_size`` are drawn epoch by epoch from a seeded shuffle; the learning rate warms up
-    linearly over the first 5 % of the steps, then decays to 0 on a cosine. ``on_step(step, row)`` gets every step's
+    Batches of ``cfg.batch_size`` are drawn epoch by epoch from a seeded shuffle; with ``cfg.ego_motion_fraction``
+    > 0 that share of every batch is fresh synthetic ego motion (:mod:`autodrive_p3.data.ego_motion`, commands by
+    ``rule``, sources in the proportion of ``samples``), never repeated. The learning rate warms up linearly over
+    the first 5 % of the steps, then decays to 0 on a cosine. ``on_step(step, row)`` gets every step's
     ``{"loss", "learning_rate"}``. Returns the per-step history.
     """
     examples = [text_example(processor, s, mode) for s in samples]
+    n_synthetic = int(round(cfg.batch_size * cfg.ego_motion_fraction))
+    synthetic = _ego_motion_stream(processor, samples, mode, seed, rule) if n_synthetic else None
     pad = processor.tokenizer.pad_token_id
     device = next(model.parameters()).device
     torch.manual_seed(seed)
@@ -123,9 +129,12 @@ def text_warmup(model, processor, samples: list[Sample], cfg, mode: Mode, seed: 
     order: list[int] = []
     history = []
     for step in range(cfg.steps):
-        while len(order) < cfg.batch_size:  # the next epoch's shuffle follows the rest of this one
+        take = cfg.batch_size - n_synthetic
+        while len(order) < take:  # the next epoch's shuffle follows the rest of this one
             order += rng.sample(range(len(examples)), len(examples))
-        batch, order = [examples[i] for i in order[: cfg.batch_size]], order[cfg.batch_size :]
+        batch, order = [examples[i] for i in order[:take]], order[take:]
+        if synthetic is not None:
+            batch += [next(synthetic) for _ in range(n_synthetic)]
         width = max(len(ids) for ids, _ in batch)
         ids = torch.tensor([a + [pad] * (width - len(a)) for a, _ in batch], device=device)
         labels = torch.tensor([b + [IGNORE] * (width - len(b)) for _, b in batch], device=device)
@@ -142,6 +151,22 @@ def text_warmup(model, processor, samples: list[Sample], cfg, mode: Mode, seed: 
         if on_step is not None:
             on_step(step + 1, row)
     return history
+
+
+def _ego_motion_stream(processor, samples: list[Sample], mode: Mode, seed: int, rule):
+    """Endless text examples of synthetic ego motion, each source as often as in ``samples`` (seeded)."""
+    import numpy as np
+
+    from autodrive_p3.data.ego_motion import synthetic_samples
+
+    if rule is None:
+        raise ValueError("text_warmup: ego_motion_fraction > 0 needs the data build's command rule")
+    sources = sorted({s.source for s in samples})
+    weights = np.array([sum(s.source == src for s in samples) for src in sources], dtype=float)
+    rng = np.random.default_rng(seed + 7919)  # a stream of its own: the world samples' shuffle is unchanged
+    while True:
+        src = sources[int(rng.choice(len(sources), p=weights / weights.sum()))]
+        yield text_example(processor, synthetic_samples(1, src, rng, rule)[0], mode)
 
 
 class TrackerCallback(TrainerCallback):

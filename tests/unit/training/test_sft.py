@@ -62,7 +62,7 @@ def test_text_example_is_the_conversation_without_its_video(world, mode):
 
 def test_text_warmup_lowers_the_answer_loss_deterministically(world):
     root, samples, base = world
-    cfg = TextWarmupConfig(steps=12, batch_size=3, learning_rate=3e-3)
+    cfg = TextWarmupConfig(steps=12, batch_size=3, learning_rate=3e-3, ego_motion_fraction=0.0)
     runs = []
     for _ in range(2):
         model, processor = load_policy(base)
@@ -74,6 +74,31 @@ def test_text_warmup_lowers_the_answer_loss_deterministically(world):
     assert history[-1]["loss"] < 0.8 * history[0]["loss"]
     assert history[0]["learning_rate"] == 3e-3 and history[-1]["learning_rate"] < 1e-4  # 1-step warm-up, cosine
     assert runs[0] == runs[1]  # same seed, same batches and losses
+
+
+def test_text_warmup_mixes_fresh_ego_motion_into_each_batch(world, monkeypatch):
+    from autodrive_p3.data import ego_motion
+    from autodrive_p3.data.keyobjects import CommandRule
+
+    root, samples, base = world
+    drawn = []
+    real = ego_motion.synthetic_samples
+
+    def counting(*args, **kwargs):
+        out = real(*args, **kwargs)
+        drawn.extend(s.sample_id for s in out)
+        return out
+
+    monkeypatch.setattr(ego_motion, "synthetic_samples", counting)
+    cfg = TextWarmupConfig(steps=3, batch_size=4, learning_rate=3e-3, ego_motion_fraction=0.5)
+    runs = []
+    for _ in range(2):
+        model, processor = load_policy(base)
+        runs.append(text_warmup(model, processor, samples, cfg, "fast", seed=0, rule=CommandRule(2.0, 1.0)))
+    assert len(drawn) == 2 * 3 * 2  # half of every batch of 4, in both runs
+    assert runs[0] == runs[1]  # the synthetic stream is seeded too
+    with pytest.raises(ValueError, match="command rule"):
+        text_warmup(model, processor, samples, cfg, "fast", seed=0)
 
 
 def test_two_steps_change_the_parameters(world, tmp_path):
