@@ -5,7 +5,8 @@ For nuScenes, every ``build_data.nuscenes_splits`` entry (P3 split -> devkit spl
 nuscenes-devkit; for NAVSIM every ``build_data.navsim_splits`` entry (P3 split -> ``navsim_logs`` folder) of
 ``${common.data_dir}/${build_data.navsim_root}``. Labels follow ``build_data.{command,keyobjects,action}``
 (see ``autodrive_p3.data.keyobjects``). ``build_data.val_fraction`` of the train scenes / logs become split ``val``
-(held out for recipe and checkpoint choices; ``data.build.hold_out_val``). The same functions back ``autodrive-p3 build nuscenes|navsim``.
+(held out for recipe and checkpoint choices; ``data.build.hold_out_val``). The same functions back
+``autodrive-p3 build nuscenes|navsim``.
 
 Reads:  ${common.data_dir}/${build_data.nuscenes_root}, ${common.data_dir}/${build_data.navsim_root}
 Writes: ${common.data_dir}/p3/nuscenes/{samples.parquet,occupancy.parquet,frames/},

@@ -4,7 +4,8 @@ The variant (``grpo.variants``: P3-GRPO ``p3`` and the paper's ablations) overri
 (``grpo.trainer`` -> ``trl.GRPOConfig``) or the prompt (no history, image only). Rewards are
 ``autodrive_p3.rewards`` with ``params.rewards`` weights; NAVSIM rows add the PDMS term against their metric
 case. The held-out reward (``grpo.eval_split``, ``grpo.eval_samples`` prompts per source, same rewards and group
-size) is measured before and after, and every ``trainer.eval_steps`` with ``trainer.eval_strategy: steps``. A collapse (KL or reward, ``grpo.collapse_*``) is flagged and logged, never fatal.
+size) is measured before and after, and every ``trainer.eval_steps`` with ``trainer.eval_strategy: steps``. A
+collapse (KL or reward, ``grpo.collapse_*``) is flagged and logged, never fatal.
 Checkpoints every ``save_steps`` go to ``models/grpo-checkpoints/<variant>`` (kept by DVC, logged to MLflow); a
 rerun resumes from the last one.
 
