@@ -131,6 +131,7 @@ sft:
     lr_scheduler_type: cosine
     warmup_steps: 5
     num_train_epochs: 6     # tiny model after the text warm-up: 480 steps (paper: 1); docs/policy-sft-evaluate.md
+    max_steps: -1           # > 0 overrides the epochs (smoke profile)
     per_device_train_batch_size: 2  # more updates per epoch on the small embedded train split
     gradient_accumulation_steps: 1
     optim: adamw_torch
@@ -230,6 +231,8 @@ grpo:
     logging_steps: 1
     save_strategy: steps
     save_steps: 1         # checkpoint every N steps (resumable; logged to MLflow)
+    eval_strategy: "no"   # "steps": the held-out reward every eval_steps too (demo profile), not only before / after
+    eval_steps: 1
     save_total_limit: 2
     bf16: false           # paper scale: true
     activation_checkpointing: false  # paper scale: true (gradient checkpointing)

@@ -1,0 +1,81 @@
+"""flows.reproduce end to end on the smoke profile: DVC experiments per seed and variant, the report from the runs.
+
+Slow tier (a few minutes: two DVC experiments of the whole graph at smoke size): ``pytest -m slow``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from autodrive_p3.config import load_params
+from flows.reproduce import ABLATIONS, experiment_args
+from tests.e2e.test_repro import _copy_checkout
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_each_point_sets_seed_variant_and_what_it_evaluates():
+    p3 = experiment_args(ROOT / "infra/profiles/demo.yaml", 2, "p3")
+    assert p3[3] == "repro-s2-p3"
+    sets = [p3[i + 1] for i, x in enumerate(p3) if x == "-S"]
+    assert "common.seed=2" in sets and "grpo.variant=p3" in sets and "build_data.val_fraction=0.1" in sets
+    assert sets[-1] == "evaluate.models=[sft,grpo/p3,constant_velocity,ego_mlp,gt]"  # after the profile's own
+    ablation = experiment_args(ROOT / "infra/profiles/demo.yaml", 0, "no_kl")
+    assert ablation[-1] == "evaluate.models=[grpo/no_kl]"
+    # the paper's Tables 4 and 5, each a variant that params.yaml defines
+    assert ABLATIONS == ("planning_only", "no_kl", "group4", "no_history", "image_only")
+    assert set(ABLATIONS) <= set(load_params(ROOT / "params.yaml").grpo.variants)
+
+
+@pytest.mark.slow
+def test_reproduce_smoke_writes_the_report_from_real_experiments(tmp_path):
+    repo = tmp_path / "repo"
+    repo.mkdir()
+    _copy_checkout(repo)
+    for lock in (repo / "dvc.lock", repo / "ablations" / "dvc.lock"):
+        lock.unlink(missing_ok=True)
+    env = {
+        **os.environ,
+        "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}",
+        "PYTHONPATH": f"{repo / 'src'}{os.pathsep}{repo}",
+        "MLFLOW_TRACKING_URI": f"sqlite:///{repo}/mlruns/mlflow.db",
+        "OMP_NUM_THREADS": "1",
+    }
+
+    def run(*cmd):
+        return subprocess.run(cmd, cwd=repo, env=env, capture_output=True, text=True)
+
+    for cmd in (
+        ["git", "init", "-q"],
+        ["git", "add", "-A"],
+        ["git", "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "snapshot"],
+    ):
+        assert run(*cmd).returncode == 0
+    params_before = (repo / "params.yaml").read_text()
+    flow = run(
+        sys.executable, "-m", "flows.reproduce", "--seeds", "0", "--variants", "planning_only",
+        "--profile", "infra/profiles/smoke.yaml",
+    )  # fmt: skip
+    assert flow.returncode == 0, flow.stdout[-3000:] + flow.stderr[-3000:]
+    out = repo / "reports" / "reproduction"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["seeds"] == [0]
+    for policy in ("sft", "grpo/p3", "grpo/planning_only", "constant_velocity"):
+        assert len(summary["policies"][policy]["nuscenes"]["stp3/l2_avg"]["per_seed"]) == 1
+    assert "pdms_v1" in summary["paired"]["p3-planning_only"]["navsim"]
+    assert (out / "summary.md").read_text().count("| grpo/p3 |") == 2
+    assert (out / "kl.png").is_file() and (out / "reward.png").is_file()
+    # the held-out reward was measured during training, on the validation split
+    curve = (out / "runs" / "seed0" / "p3" / "grpo_curve.csv").read_text()
+    assert "heldout/reward" in curve.splitlines()[0]
+    point = json.loads((out / "runs" / "seed0" / "planning_only" / "params.json").read_text())
+    assert point["grpo"]["variant"] == "planning_only" and point["grpo"]["eval_split"] == "val"
+    assert (repo / "params.yaml").read_text() == params_before  # no point leaks into the next or the workspace
+    exps = run(sys.executable, "-m", "dvc", "exp", "list", "--name-only", "--all-commits").stdout
+    assert {"repro-s0-p3", "repro-s0-planning_only"} <= set(exps.split())
