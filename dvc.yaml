@@ -130,7 +130,7 @@ stages:
     deps:
       - stages/cot.py
       - src/autodrive_p3/data/cot
-      - src/autodrive_p3/policy/parse.py
+      - src/autodrive_p3/answer.py
       - src/autodrive_p3/rewards/scores.py
       - ${common.data_dir}/p3/nuscenes/samples.parquet
       - ${common.data_dir}/p3/nuscenes/frames

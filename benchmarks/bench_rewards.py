@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 
-from autodrive_p3.policy.parse import TAGS, _parse_text
+from autodrive_p3.answer import TAGS, _parse_text
 from autodrive_p3.rewards import REWARDS
 from autodrive_p3.rewards.scores import _match
 

@@ -41,7 +41,7 @@ from typing import Any, Literal
 from PIL import Image
 from transformers.video_utils import VideoMetadata
 
-from autodrive_p3.policy.parse import TAGS
+from autodrive_p3.answer import TAGS
 from autodrive_p3.types import Sample
 
 Mode = Literal["detailed", "fast"]

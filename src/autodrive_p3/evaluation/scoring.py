@@ -1,6 +1,6 @@
 """Score a policy's answers on a benchmark's test split: parse, fall back, and compute the published metrics.
 
-Per sample (one row of ``predictions.parquet``): the raw answer, whether it parsed (``policy.parse`` with the
+Per sample (one row of ``predictions.parquet``): the raw answer, whether it parsed (``answer.parse`` with the
 benchmark's waypoint count) and why not, the trajectory scored, whether it is the fallback, the perception and
 prediction scores (the rewards' detection terms, ``rewards.scores``), latency and generated tokens.
 
@@ -34,7 +34,7 @@ from autodrive_p3.types import HORIZON, Sample
 
 def score_answers(samples: list[Sample], generations: list[Generation], perceives: bool) -> list[dict[str, Any]]:
     """One row per sample (input order); ``perceives=False`` leaves perception / prediction as NaN."""
-    from autodrive_p3.policy.parse import parse
+    from autodrive_p3.answer import parse
     from autodrive_p3.rewards.scores import perception_score, prediction_score
 
     if [g.sample_id for g in generations] != [s.sample_id for s in samples]:

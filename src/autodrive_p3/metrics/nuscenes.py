@@ -5,7 +5,7 @@ What ``autodrive-p3 score nuscenes`` runs. Inputs:
 * **predictions** (``.jsonl``: one JSON object per line, or ``.parquet``): one record per sample with
   ``sample_id`` (str) and either ``trajectory`` (``[[x, y], ...]`` 6 waypoints in the answer frame = the current
   LIDAR_TOP frame, metres; null = no answer) or ``completion`` (the model's raw six-tag text, parsed with
-  :func:`autodrive_p3.policy.parse.parse`). If both are present, ``trajectory`` wins for the planning metrics.
+  :func:`autodrive_p3.answer.parse`). If both are present, ``trajectory`` wins for the planning metrics.
   Records with a ``completion`` also get the perception / prediction scores (the rewards' terms, averaged over
   those records; unparsable text scores 0).
 * **samples**: the P3 samples Parquet (``data/p3/nuscenes/samples.parquet``); GT = ``future``, the occupancy
@@ -30,10 +30,10 @@ from typing import Any
 import numpy as np
 import pyarrow.parquet as pq
 
+from autodrive_p3.answer import parse
 from autodrive_p3.data.store import read_samples
 from autodrive_p3.metrics.occupancy import load_occupancy
 from autodrive_p3.metrics.open_loop import N_STEPS, evaluate
-from autodrive_p3.policy.parse import parse
 from autodrive_p3.rewards.scores import perception_score, prediction_score
 
 FALLBACK = np.zeros((N_STEPS, 2))  # hold position

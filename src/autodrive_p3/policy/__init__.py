@@ -1,1 +1,1 @@
-"""The policy: the VLM, its generation backends and the one parser of its six-tag answers (``policy.parse``)."""
+"""The policy: the VLM and its generation backends (the six-tag answer format is ``autodrive_p3.answer``)."""

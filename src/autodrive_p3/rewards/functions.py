@@ -11,7 +11,7 @@ dataset columns read are the Sample columns (DESIGN.md): ``key_objects`` (list o
 every reward, so the weighted total is 0. With the gate off, a component reward still scores its own answer
 section when that section parsed (the rest of the answer may be malformed); a section that did not parse scores 0.
 
-The parse is cached (``policy.parse``), so the rewards of one GRPO step parse each completion once.
+The parse is cached (``answer.parse``), so the rewards of one GRPO step parse each completion once.
 
 Example:
     >>> text = ('<think_perception></think_perception><answer_perception>[]</answer_perception>'
@@ -35,8 +35,8 @@ from typing import Any
 
 import numpy as np
 
+from autodrive_p3.answer import parse
 from autodrive_p3.frames import answer_to_navsim
-from autodrive_p3.policy.parse import parse
 from autodrive_p3.rewards.scores import (
     DEFAULT_IOU_THRESHOLD,
     DEFAULT_L2_MAX,

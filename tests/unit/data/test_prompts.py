@@ -60,7 +60,7 @@ def test_fast_target_has_empty_thinks_detailed_keeps_them(tmp_path):
 
 
 def test_target_parses_back_to_the_labels(tmp_path):
-    parse = pytest.importorskip("autodrive_p3.policy.parse").parse
+    parse = pytest.importorskip("autodrive_p3.answer").parse
     for source, n in (("nuscenes", 6), ("navsim", 8)):
         s = make_sample(tmp_path, source, index=0)
         a = parse(target_text(s, "detailed"), n_waypoints=n)

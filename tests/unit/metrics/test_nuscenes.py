@@ -9,11 +9,11 @@ import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
+from autodrive_p3.answer import P3Answer, PerceivedObject, PredictedObject, render
 from autodrive_p3.cli import app
 from autodrive_p3.data.occupancy import write_occupancy
 from autodrive_p3.data.store import StoreError, write_samples
 from autodrive_p3.metrics.nuscenes import score_nuscenes
-from autodrive_p3.policy.parse import P3Answer, PerceivedObject, PredictedObject, render
 from autodrive_p3.types import KeyObject, Sample
 
 from .test_occupancy import box

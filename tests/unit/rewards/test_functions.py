@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from trl.trainer.utils import get_callable_name
 
+from autodrive_p3.answer import TAGS
 from autodrive_p3.config import RewardsConfig, RewardWeightsConfig
-from autodrive_p3.policy.parse import TAGS
 from autodrive_p3.rewards import (
     REWARDS,
     FormatReward,

@@ -25,7 +25,7 @@ from __future__ import annotations
 import json
 from collections.abc import Sequence
 
-from autodrive_p3.policy.parse import PerceivedObject
+from autodrive_p3.answer import PerceivedObject
 from autodrive_p3.types import HORIZON, STEP_S, Sample
 
 PERCEPTION_PROMPT = """I will provide you with a final frame image of video, an original question, and its answer related to the image. Your task is to answer it requires step-by-step Chain-of-Thought (CoT) reasoning with numerical or mathematical expressions where applicable. The reasoning process can include expressions like "let me think," "oh, I see," or other natural language thought expressions.

@@ -3,7 +3,7 @@
 A chain passes when:
 
 * **format**: stage 1 is exactly ``<think>..</think><answer>..</answer>``; the assembled six-tag text parses with
-  :func:`autodrive_p3.policy.parse.parse` (the required waypoint count) and every think section is non-empty;
+  :func:`autodrive_p3.answer.parse` (the required waypoint count) and every think section is non-empty;
 * **perception**: the answer boxes match the labelled key objects one to one (Hungarian, IoU >= threshold, no
   extra, none missing) with the same labels;
 * **prediction**: the same one-to-one match for ``answer_prediction`` with the same actions (case-insensitive);
@@ -31,7 +31,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from autodrive_p3.data.cot.teacher import Perceived
-from autodrive_p3.policy.parse import P3Answer, ParseFailure, PerceivedObject, parse, parse_section
+from autodrive_p3.answer import P3Answer, ParseFailure, PerceivedObject, parse, parse_section
 from autodrive_p3.rewards.scores import iou_matrix, match
 from autodrive_p3.types import CLASSES, Sample
 

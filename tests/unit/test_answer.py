@@ -6,7 +6,7 @@ import random
 
 import pytest
 
-from autodrive_p3.policy.parse import TAGS, P3Answer, ParseFailure, PerceivedObject, completion_text, parse, render
+from autodrive_p3.answer import TAGS, P3Answer, ParseFailure, PerceivedObject, completion_text, parse, render
 
 PERC = '[{"bbox_2d": [10, 20, 60, 80], "label": "car"}]'
 PRED = '[{"bbox_2d": [10, 20, 60, 80], "action": "stop"}]'
