@@ -64,6 +64,7 @@ stages:
       - stages/base_model.py
       - src/autodrive_p3/policy/tiny.py
       - src/autodrive_p3/policy/model.py
+      - src/autodrive_p3/answer.py
       - src/autodrive_p3/data/prompts.py
       - ${common.data_dir}/p3/nuscenes/samples.parquet
       - ${common.data_dir}/p3/navsim/samples.parquet
@@ -81,6 +82,7 @@ stages:
     deps:
       - stages/sft.py
       - src/autodrive_p3/training/sft.py
+      - src/autodrive_p3/answer.py
       - src/autodrive_p3/data/prompts.py
       - src/autodrive_p3/data/sources.py
       - src/autodrive_p3/policy/model.py
@@ -109,6 +111,7 @@ stages:
       - stages/evaluate.py
       - src/autodrive_p3/evaluation
       - src/autodrive_p3/policy
+      - src/autodrive_p3/answer.py
       - src/autodrive_p3/data/prompts.py
       - src/autodrive_p3/metrics
       - src/autodrive_p3/rewards
@@ -162,6 +165,7 @@ stages:
       - src/autodrive_p3/training/grpo.py
       - src/autodrive_p3/rewards
       - src/autodrive_p3/policy
+      - src/autodrive_p3/answer.py
       - src/autodrive_p3/data/prompts.py
       - ${common.models_dir}/sft
       - ${common.data_dir}/p3/nuscenes/samples.parquet

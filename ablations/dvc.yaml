@@ -14,6 +14,7 @@ stages:
         - src/autodrive_p3/training/grpo.py
         - src/autodrive_p3/rewards
         - src/autodrive_p3/policy
+        - src/autodrive_p3/answer.py
         - src/autodrive_p3/data/prompts.py
         - ${common.models_dir}/sft
         - ${common.data_dir}/p3/nuscenes/samples.parquet

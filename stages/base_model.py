@@ -20,8 +20,9 @@ from pathlib import Path
 
 from safetensors import safe_open
 
+from autodrive_p3.answer import MODES, target_text
 from autodrive_p3.config import Params, load_params, to_dict
-from autodrive_p3.data.prompts import MODES, prompt_text, target_text
+from autodrive_p3.data.prompts import prompt_text
 from autodrive_p3.data.sources import read_split
 from autodrive_p3.policy.model import check_model_folder, link_model_folder
 from autodrive_p3.policy.tiny import save_tiny

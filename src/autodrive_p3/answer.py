@@ -33,6 +33,9 @@ Example:
     'waypoint_count'
     >>> parse("I would drive straight.").reason
     'missing_tag'
+
+The renderer of a labelled sample (:func:`target_text`: SFT targets, CoT synthesis, the GT baseline) is at the end
+of this module, so the format is written and read in one place.
 """
 
 from __future__ import annotations
@@ -42,7 +45,10 @@ import math
 import re
 from dataclasses import dataclass, field
 from functools import lru_cache
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
+
+if TYPE_CHECKING:
+    from autodrive_p3.types import Sample
 
 TAGS = (
     "think_perception",
@@ -348,3 +354,64 @@ __all__ = [
     "parse_section",
     "render",
 ]
+
+
+# --- The renderer of a labelled sample -------------------------------------------------------------------------
+
+Mode = Literal["detailed", "fast"]
+MODES = ("detailed", "fast")
+
+
+def round_number(v: float, nd: int = 2) -> float:
+    """``v`` rounded to ``nd`` decimals, with no ``-0.0`` (prompts and targets never show a negative zero)."""
+    r = round(float(v), nd)
+    return 0.0 if r == 0 else r
+
+
+def points_text(points, nd: int = 2) -> str:
+    """JSON text of a point list with every coordinate rounded by :func:`round_number`."""
+    return json.dumps([[round_number(c, nd) for c in p] for p in points])
+
+
+def target_text(sample: Sample, mode: Mode) -> str:
+    """The six-tag answer of ``sample``: key objects (boxes in integer pixels), future (metres, 2 decimals).
+
+    NAVSIM samples with ``future_heading`` answer ``[x, y, heading]`` (heading in rad, 3 decimals), nuScenes
+    ``[x, y]``. ``detailed`` fills the think sections from the sample's CoT fields; ``fast`` leaves them empty.
+
+    >>> from autodrive_p3.types import Sample
+    >>> s = Sample(sample_id="a", source="nuscenes", split="train", scene="s", frames=("f.jpg",) * 6,
+    ...            image_size=(448, 252), speed=3.0, history=[(0, -1.5)] * 6, command="straight",
+    ...            future=[(0, 1.5 * (t + 1)) for t in range(6)],
+    ...            key_objects=[{"label": "car", "bbox_2d": (10, 20, 50, 60), "action": "stop"}])
+    >>> print(target_text(s, "fast"))
+    <think_perception></think_perception>
+    <answer_perception>[{"bbox_2d": [10, 20, 50, 60], "label": "car"}]</answer_perception>
+    <think_prediction></think_prediction>
+    <answer_prediction>[{"bbox_2d": [10, 20, 50, 60], "action": "stop"}]</answer_prediction>
+    <think_planning></think_planning>
+    <answer_planning>[[0.0, 1.5], [0.0, 3.0], [0.0, 4.5], [0.0, 6.0], [0.0, 7.5], [0.0, 9.0]]</answer_planning>
+    """
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    perception = [{"bbox_2d": [round(c) for c in o.bbox_2d], "label": o.label} for o in sample.key_objects]
+    prediction = [{"bbox_2d": [round(c) for c in o.bbox_2d], "action": o.action} for o in sample.key_objects]
+    if sample.future_heading:
+        planning = json.dumps(
+            [
+                [round_number(x), round_number(y), round_number(h, 3)]
+                for (x, y), h in zip(sample.future, sample.future_heading, strict=True)
+            ]
+        )
+    else:
+        planning = points_text(sample.future)
+    detailed = mode == "detailed"
+    body = {
+        "think_perception": sample.think_perception if detailed else "",
+        "answer_perception": json.dumps(perception),
+        "think_prediction": sample.think_prediction if detailed else "",
+        "answer_prediction": json.dumps(prediction),
+        "think_planning": sample.think_planning if detailed else "",
+        "answer_planning": planning,
+    }
+    return "\n".join(f"<{t}>{body[t]}</{t}>" for t in TAGS)

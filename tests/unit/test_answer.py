@@ -1,4 +1,5 @@
-"""The P3 answer parser: well-formed answers, every failure reason, tolerance, conversational completions."""
+"""The P3 answer format: the parser (well-formed answers, every failure reason, tolerance, conversational
+completions) and the renderer of a labelled sample."""
 
 from __future__ import annotations
 
@@ -6,7 +7,17 @@ import random
 
 import pytest
 
-from autodrive_p3.answer import TAGS, P3Answer, ParseFailure, PerceivedObject, completion_text, parse, render
+from autodrive_p3.answer import (
+    TAGS,
+    P3Answer,
+    ParseFailure,
+    PerceivedObject,
+    completion_text,
+    parse,
+    render,
+    target_text,
+)
+from tests.factories import make_sample
 
 PERC = '[{"bbox_2d": [10, 20, 60, 80], "label": "car"}]'
 PRED = '[{"bbox_2d": [10, 20, 60, 80], "action": "stop"}]'
@@ -161,3 +172,26 @@ def test_random_garbage_never_raises(seed):
         chars[i] = rng.choice('<>/[]{}",: x0')
         result = parse("".join(chars), n_waypoints=6)
         assert isinstance(result, P3Answer | ParseFailure)
+
+
+# --- target_text: the renderer of a labelled sample ---
+
+
+def test_fast_target_has_empty_thinks_detailed_keeps_them(tmp_path):
+    s = make_sample(tmp_path, "nuscenes", index=0)  # index 0 carries think text
+    assert "<think_perception></think_perception>" in target_text(s, "fast")
+    assert f"<think_perception>{s.think_perception}</think_perception>" in target_text(s, "detailed")
+
+
+def test_target_parses_back_to_the_labels(tmp_path):
+    for source, n in (("nuscenes", 6), ("navsim", 8)):
+        s = make_sample(tmp_path, source, index=0)
+        a = parse(target_text(s, "detailed"), n_waypoints=n)
+        assert a.ok, a
+        assert [p[:2] for p in a.planning] == [tuple(round(c, 2) for c in p) for p in s.future]
+        assert [o.label for o in a.perception] == [o.label for o in s.key_objects]
+
+
+def test_target_rejects_an_unknown_mode(tmp_path):
+    with pytest.raises(ValueError, match="mode must be one of"):
+        target_text(make_sample(tmp_path, "nuscenes"), "slow")

@@ -1,4 +1,4 @@
-"""Sample -> chat messages (the paper's training / inference prompt) and Sample -> target answer text.
+"""Sample -> chat messages: the paper's training / inference prompt and the processor inputs of its clip.
 
 The prompt is the paper's (appendix "Prompts"), with the sample's command, ego state and history filled in, and
 the clip as one video part: 6 frames for nuScenes (448x252, 3 s), 4 stitched frames for NAVSIM (672x168, 2 s),
@@ -13,7 +13,8 @@ Processor inputs (:func:`video_kwargs`) pin what transformers would otherwise gu
   sides are multiples of 28), so box coordinates stay in the stored frame's pixel space. Both stored sizes are
   112,896 px = 144 merged patches per 2-frame group: 432 visual tokens (nuScenes), 288 (NAVSIM).
 
-:func:`target_text` is THE one Sample -> answer renderer (SFT targets, CoT synthesis, the GT baseline).
+The assistant turn (``with_answer``) is :func:`autodrive_p3.answer.target_text`, the one Sample -> answer
+renderer; this module only asks for the format.
 
 Example:
     >>> from autodrive_p3.types import Sample
@@ -21,13 +22,6 @@ Example:
     ...            image_size=(448, 252), speed=3.0, history=[(0, -1.5)] * 6, command="straight",
     ...            future=[(0, 1.5 * (t + 1)) for t in range(6)],
     ...            key_objects=[{"label": "car", "bbox_2d": (10, 20, 50, 60), "action": "stop"}])
-    >>> print(target_text(s, "fast"))
-    <think_perception></think_perception>
-    <answer_perception>[{"bbox_2d": [10, 20, 50, 60], "label": "car"}]</answer_perception>
-    <think_prediction></think_prediction>
-    <answer_prediction>[{"bbox_2d": [10, 20, 50, 60], "action": "stop"}]</answer_prediction>
-    <think_planning></think_planning>
-    <answer_planning>[[0.0, 1.5], [0.0, 3.0], [0.0, 4.5], [0.0, 6.0], [0.0, 7.5], [0.0, 9.0]]</answer_planning>
     >>> visual_tokens(s)
     432
 """
@@ -36,16 +30,14 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 from PIL import Image
 from transformers.video_utils import VideoMetadata
 
-from autodrive_p3.answer import TAGS
+from autodrive_p3.answer import MODES, TAGS, Mode, points_text, round_number, target_text
 from autodrive_p3.types import Sample
 
-Mode = Literal["detailed", "fast"]
-MODES = ("detailed", "fast")
 FPS = 2.0  # frames are 0.5 s apart in both benchmarks
 PATCH = 14
 MERGE = 2
@@ -78,15 +70,6 @@ class PromptError(ValueError):
     """A sample cannot be turned into model input (missing frame, wrong size); the message names the file."""
 
 
-def _num(v: float, nd: int = 2) -> float:
-    r = round(float(v), nd)
-    return 0.0 if r == 0 else r  # no "-0.0" in prompts or targets
-
-
-def _points(points, nd: int = 2) -> str:
-    return json.dumps([[_num(c, nd) for c in p] for p in points])
-
-
 def clip_seconds(sample: Sample) -> int:
     """The clip length the prompt names: 3 s for nuScenes (6 frames), 2 s for NAVSIM (4 frames), paper's wording."""
     return round(len(sample.frames) / FPS)
@@ -98,9 +81,9 @@ def prompt_text(sample: Sample, mode: Mode) -> str:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
     state = _STATE[sample.source].format(
         command=COMMAND_TEXT[sample.command],
-        speed=_num(sample.speed),
-        status=json.dumps([_num(v) for v in sample.ego_status]),
-        history=_points(sample.history),
+        speed=round_number(sample.speed),
+        status=json.dumps([round_number(v) for v in sample.ego_status]),
+        history=points_text(sample.history),
     )
     return "\n".join([_INTRO.format(seconds=clip_seconds(sample)), _FORMAT, _THINK[mode], state])
 
@@ -113,34 +96,6 @@ def messages(sample: Sample, mode: Mode, with_answer: bool = False) -> list[dict
     if with_answer:
         out.append({"role": "assistant", "content": [{"type": "text", "text": target_text(sample, mode)}]})
     return out
-
-
-def target_text(sample: Sample, mode: Mode) -> str:
-    """The six-tag answer of ``sample``: key objects (boxes in integer pixels), future (metres, 2 decimals).
-
-    NAVSIM samples with ``future_heading`` answer ``[x, y, heading]`` (heading in rad, 3 decimals), nuScenes
-    ``[x, y]``. ``detailed`` fills the think sections from the sample's CoT fields; ``fast`` leaves them empty.
-    """
-    if mode not in MODES:
-        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-    perception = [{"bbox_2d": [round(c) for c in o.bbox_2d], "label": o.label} for o in sample.key_objects]
-    prediction = [{"bbox_2d": [round(c) for c in o.bbox_2d], "action": o.action} for o in sample.key_objects]
-    if sample.future_heading:
-        planning = json.dumps(
-            [[_num(x), _num(y), _num(h, 3)] for (x, y), h in zip(sample.future, sample.future_heading, strict=True)]
-        )
-    else:
-        planning = _points(sample.future)
-    detailed = mode == "detailed"
-    body = {
-        "think_perception": sample.think_perception if detailed else "",
-        "answer_perception": json.dumps(perception),
-        "think_prediction": sample.think_prediction if detailed else "",
-        "answer_prediction": json.dumps(prediction),
-        "think_planning": sample.think_planning if detailed else "",
-        "answer_planning": planning,
-    }
-    return "\n".join(f"<{t}>{body[t]}</{t}>" for t in TAGS)
 
 
 def frame_pixels(sample: Sample) -> int:

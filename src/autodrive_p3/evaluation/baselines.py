@@ -5,7 +5,7 @@
   model answer (:mod:`autodrive_p3.evaluation.scoring`), so a model that never parses scores like this baseline.
 * ``ego_mlp``: an ego-status MLP (AD-MLP style) trained on the train split of the same benchmark: inputs speed,
   ego status, history and the command, output the future waypoints. No perception.
-* ``gt``: the ground-truth answer (labels rendered by :func:`prompts.target_text`): the sanity upper bound.
+* ``gt``: the ground-truth answer (labels rendered by :func:`answer.target_text`): the sanity upper bound.
 
 Trajectory-only baselines answer empty perception / prediction lists; their ``perceives`` flag is False so the
 report leaves their perception and prediction scores out instead of scoring them as misses.
@@ -26,7 +26,7 @@ import time
 import numpy as np
 import torch
 
-from autodrive_p3.data.prompts import Mode, target_text
+from autodrive_p3.answer import Mode, target_text
 from autodrive_p3.policy.generate import Generation
 from autodrive_p3.types import COMMANDS, HISTORY, HORIZON, STEP_S, Sample
 

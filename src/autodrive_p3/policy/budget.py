@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 
-from autodrive_p3.data.prompts import Mode, target_text
+from autodrive_p3.answer import Mode, target_text
 from autodrive_p3.types import Sample
 
 MARGIN = 0.25  # 25 % above the longest training answer
@@ -38,7 +38,7 @@ def answer_budget(tokenizer, answers: Iterable[str], margin: float = MARGIN, min
 
 
 def sample_budget(tokenizer, samples: Iterable[Sample], mode: Mode, margin: float = MARGIN) -> int:
-    """:func:`answer_budget` of the samples' target answers in ``mode`` (:func:`prompts.target_text`)."""
+    """:func:`answer_budget` of the samples' target answers in ``mode`` (:func:`answer.target_text`)."""
     return answer_budget(tokenizer, [target_text(s, mode) for s in samples], margin)
 
 

@@ -31,8 +31,9 @@ from typing import Protocol
 import torch
 from PIL import Image
 
+from autodrive_p3.answer import Mode
 from autodrive_p3.config import GenerationConfig
-from autodrive_p3.data.prompts import FPS, Mode, encode_clips, frame_pixels, load_frames, prompt_text
+from autodrive_p3.data.prompts import FPS, encode_clips, frame_pixels, load_frames, prompt_text
 from autodrive_p3.types import Sample
 
 

@@ -32,7 +32,8 @@ import torch
 from transformers import TrainerCallback
 from transformers.trainer_utils import get_last_checkpoint
 
-from autodrive_p3.data.prompts import Mode, encode, messages, target_text
+from autodrive_p3.answer import Mode, target_text
+from autodrive_p3.data.prompts import encode, messages
 from autodrive_p3.types import Sample
 
 IGNORE = -100

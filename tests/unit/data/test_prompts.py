@@ -1,4 +1,4 @@
-"""Prompts: the paper's text, the visual token budget, fps metadata, and the one Sample -> target renderer."""
+"""Prompts: the paper's text, the visual token budget, fps metadata; the assistant turn is the answer renderer."""
 
 from __future__ import annotations
 
@@ -6,14 +6,8 @@ import pytest
 import torch
 
 from autodrive_p3.config import load_params
-from autodrive_p3.data.prompts import (
-    PromptError,
-    encode,
-    messages,
-    prompt_text,
-    target_text,
-    visual_tokens,
-)
+from autodrive_p3.answer import target_text
+from autodrive_p3.data.prompts import PromptError, encode, messages, prompt_text, visual_tokens
 from autodrive_p3.policy.tiny import build_processor, train_tokenizer
 from tests.factories import make_sample
 
@@ -52,21 +46,9 @@ def test_paper_prompt_fields(tmp_path):
     assert "2-second driving video" in nav and "(vx, vy, ax, ay)" in nav and "Chain-of-Thought" not in nav
 
 
-def test_fast_target_has_empty_thinks_detailed_keeps_them(tmp_path):
-    s = make_sample(tmp_path, "nuscenes", index=0)  # index 0 carries think text
-    assert "<think_perception></think_perception>" in target_text(s, "fast")
-    assert f"<think_perception>{s.think_perception}</think_perception>" in target_text(s, "detailed")
+def test_the_assistant_turn_is_the_answer_renderer(tmp_path):
+    s = make_sample(tmp_path, "nuscenes", index=0)
     assert messages(s, "fast", with_answer=True)[-1]["content"][0]["text"] == target_text(s, "fast")
-
-
-def test_target_parses_back_to_the_labels(tmp_path):
-    parse = pytest.importorskip("autodrive_p3.answer").parse
-    for source, n in (("nuscenes", 6), ("navsim", 8)):
-        s = make_sample(tmp_path, source, index=0)
-        a = parse(target_text(s, "detailed"), n_waypoints=n)
-        assert a.ok, a
-        assert [p[:2] for p in a.planning] == [tuple(round(c, 2) for c in p) for p in s.future]
-        assert [o.label for o in a.perception] == [o.label for o in s.key_objects]
 
 
 def test_wrong_frame_size_names_the_file(tmp_path, processor):

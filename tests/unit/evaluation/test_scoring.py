@@ -10,7 +10,7 @@ import pytest
 pytest.importorskip("autodrive_p3.metrics.open_loop")  # lands with P3-05
 pytest.importorskip("autodrive_p3.metrics.pdms")  # lands with P3-08
 
-from autodrive_p3.data.prompts import target_text  # noqa: E402
+from autodrive_p3.answer import target_text  # noqa: E402
 from autodrive_p3.evaluation.baselines import BaselinePolicy, constant_velocity  # noqa: E402
 from autodrive_p3.evaluation.scoring import navsim_metrics, nuscenes_metrics, score_answers, summary  # noqa: E402
 from autodrive_p3.policy.generate import Generation  # noqa: E402

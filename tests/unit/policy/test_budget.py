@@ -6,8 +6,8 @@ import dataclasses
 
 import pytest
 
+from autodrive_p3.answer import target_text
 from autodrive_p3.config import load_params
-from autodrive_p3.data.prompts import target_text
 from autodrive_p3.policy.budget import answer_budget, resolve_budget, sample_budget
 from autodrive_p3.policy.tiny import train_tokenizer
 from tests.factories import make_samples

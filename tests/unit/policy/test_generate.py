@@ -13,8 +13,9 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 import pytest
 from PIL import Image
 
+from autodrive_p3.answer import MODES, target_text
 from autodrive_p3.config import GenerationConfig, load_params
-from autodrive_p3.data.prompts import MODES, prompt_text, target_text
+from autodrive_p3.data.prompts import prompt_text
 from autodrive_p3.policy.generate import GenerationError, HFBackend, OpenAIBackend, hf_generate
 from autodrive_p3.policy.model import load_policy
 from autodrive_p3.policy.tiny import save_tiny

@@ -6,8 +6,9 @@ import pytest
 import torch
 from transformers import TrainerCallback
 
+from autodrive_p3.answer import MODES, target_text
 from autodrive_p3.config import TextWarmupConfig, load_params
-from autodrive_p3.data.prompts import MODES, prompt_text, target_text
+from autodrive_p3.data.prompts import prompt_text
 from autodrive_p3.policy.model import load_policy
 from autodrive_p3.policy.tiny import save_tiny
 from autodrive_p3.training.sft import (
