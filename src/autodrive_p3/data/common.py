@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from autodrive_p3.data.keyobjects import ActionRule, CommandRule, KeyObjectRule
+from autodrive_p3.config import ActionRule, CommandRule, KeyObjectRule
 from autodrive_p3.types import Sample
 
 

@@ -37,6 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from autodrive_p3.config import ActionRule, CommandRule, KeyObjectRule
 from autodrive_p3.frames import wrap_angle
 
 # nuScenes category prefixes -> P3 classes (first match wins). Emergency cars count as cars, ambulances, trailers
@@ -55,42 +56,6 @@ NUSCENES_CLASSES: tuple[tuple[str, str], ...] = (
     ("human.pedestrian", "pedestrian"),
 )
 VRU_CLASSES = ("pedestrian", "bicycle", "motorcycle")
-
-
-@dataclass(frozen=True)
-class KeyObjectRule:
-    """Which annotated objects become key objects (see the module docstring for the order of the tests)."""
-
-    max_distance_m: float  # objects farther than this from the ego origin are never key
-    min_visibility: int  # nuScenes visibility level 1..4 (1 = 0-40 % visible); lower levels are dropped
-    min_box_px: float  # both sides of the clipped 2D box, in the stored frame's pixels
-    corridor_half_width_m: float  # half width of the ego corridor around its own future path
-    corridor_ahead_m: float  # the corridor continues this far beyond the last future point
-    approach_gap_m: float  # an object that comes this close to the ego within the horizon is key
-    vru_distance_m: float  # vulnerable road users closer than this are key
-    max_objects: int  # at most this many key objects per frame, nearest first
-
-    def __post_init__(self) -> None:
-        for name in ("max_distance_m", "corridor_half_width_m", "corridor_ahead_m", "approach_gap_m"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
-        if not 1 <= self.min_visibility <= 4:
-            raise ValueError(f"min_visibility must be in 1..4, got {self.min_visibility}")
-        if self.max_objects < 0:
-            raise ValueError(f"max_objects must be >= 0, got {self.max_objects}")
-
-
-@dataclass(frozen=True)
-class ActionRule:
-    """Thresholds of an object's future action over 3 s (see :func:`object_action`)."""
-
-    stop_distance_m: float  # moves less than this over 3 s -> stop
-    turn_yaw_rad: float  # heading change (CCW +) at 3 s beyond which it turns
-    lateral_m: float  # lateral offset (left +) at 3 s beyond which it turns
-
-    def __post_init__(self) -> None:
-        if self.stop_distance_m < 0 or self.turn_yaw_rad <= 0 or self.lateral_m <= 0:
-            raise ValueError(f"action thresholds must be positive, got {self}")
 
 
 def p3_class(category: str) -> str | None:
@@ -259,18 +224,6 @@ def key_reason(
     if label in VRU_CLASSES and np.hypot(*pos) <= rule.vru_distance_m:
         return "vru"
     return None
-
-
-@dataclass(frozen=True)
-class CommandRule:
-    """The ego's planning command from its own 3 s future (answer frame), see :func:`ego_command`."""
-
-    lateral_m: float  # |x| at 3 s beyond which the command is right (x > 0) or left (x < 0); ST-P3 uses 2 m
-    stop_distance_m: float  # the ego "barely moves": its 3 s displacement is below this
-
-    def __post_init__(self) -> None:
-        if self.lateral_m <= 0 or self.stop_distance_m < 0:
-            raise ValueError(f"command thresholds must be positive, got {self}")
 
 
 def ego_command(future: Sequence[Sequence[float]], rule: CommandRule) -> str:

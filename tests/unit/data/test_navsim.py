@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from autodrive_p3.data.images import ImageError
-from autodrive_p3.data.keyobjects import ActionRule, CommandRule, KeyObjectRule
+from autodrive_p3.config import ActionRule, CommandRule, KeyObjectRule
 from autodrive_p3.data.navsim import (
     DatasetError,
     UnsafePickleError,

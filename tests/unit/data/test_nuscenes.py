@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from autodrive_p3.data.images import ImageError
-from autodrive_p3.data.keyobjects import ActionRule, CommandRule, KeyObjectRule
+from autodrive_p3.config import ActionRule, CommandRule, KeyObjectRule
 from autodrive_p3.data.common import DatasetError, Rules
 from autodrive_p3.data.nuscenes import build_nuscenes
 from autodrive_p3.data.occupancy import read_occupancy, write_occupancy
