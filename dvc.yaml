@@ -134,7 +134,7 @@ stages:
       - stages/cot.py
       - src/autodrive_p3/data/cot
       - src/autodrive_p3/answer.py
-      - src/autodrive_p3/rewards/scores.py
+      - src/autodrive_p3/boxes.py
       - ${common.data_dir}/p3/nuscenes/samples.parquet
       - ${common.data_dir}/p3/nuscenes/frames
       - ${common.data_dir}/p3/navsim/samples.parquet

@@ -15,8 +15,8 @@ import time
 import numpy as np
 
 from autodrive_p3.answer import TAGS, _parse_text
+from autodrive_p3.boxes import _match
 from autodrive_p3.rewards import REWARDS
-from autodrive_p3.rewards.scores import _match
 
 NAMES = ("format", "perception", "prediction", "planning")
 ACTIONS = ("stop", "straight", "left", "right")

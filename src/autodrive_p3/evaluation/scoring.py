@@ -2,7 +2,7 @@
 
 Per sample (one row of ``predictions.parquet``): the raw answer, whether it parsed (``answer.parse`` with the
 benchmark's waypoint count) and why not, the trajectory scored, whether it is the fallback, the perception and
-prediction scores (the rewards' detection terms, ``rewards.scores``), latency and generated tokens.
+prediction scores (the rewards' detection terms, ``metrics.scores``), latency and generated tokens.
 
 Unparsable answers (documented fallback): they count in ``unparsable_rate``, score 0 for perception and
 prediction, and are planned by the constant-velocity baseline (:func:`baselines.constant_velocity`) for L2,
@@ -35,7 +35,7 @@ from autodrive_p3.types import HORIZON, Sample
 def score_answers(samples: list[Sample], generations: list[Generation], perceives: bool) -> list[dict[str, Any]]:
     """One row per sample (input order); ``perceives=False`` leaves perception / prediction as NaN."""
     from autodrive_p3.answer import parse
-    from autodrive_p3.rewards.scores import perception_score, prediction_score
+    from autodrive_p3.metrics.scores import perception_score, prediction_score
 
     if [g.sample_id for g in generations] != [s.sample_id for s in samples]:
         raise ValueError("generations do not answer the samples in order")

@@ -34,7 +34,7 @@ from autodrive_p3.answer import parse
 from autodrive_p3.data.store import read_samples
 from autodrive_p3.metrics.occupancy import load_occupancy
 from autodrive_p3.metrics.open_loop import N_STEPS, evaluate
-from autodrive_p3.rewards.scores import perception_score, prediction_score
+from autodrive_p3.metrics.scores import perception_score, prediction_score
 
 FALLBACK = np.zeros((N_STEPS, 2))  # hold position
 

@@ -8,7 +8,7 @@
 
 The ``pdms`` entry of ``REWARDS`` has no metric cases; it returns None (not applicable) for nuScenes samples and
 raises on a NAVSIM sample. Pure per-sample scores (also the evaluation's perception / prediction scores) are in
-:mod:`autodrive_p3.rewards.scores`.
+:mod:`autodrive_p3.metrics.scores`.
 
 Example:
     >>> sorted(REWARDS)

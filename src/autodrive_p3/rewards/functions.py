@@ -37,7 +37,7 @@ import numpy as np
 
 from autodrive_p3.answer import parse
 from autodrive_p3.frames import answer_to_navsim
-from autodrive_p3.rewards.scores import (
+from autodrive_p3.metrics.scores import (
     DEFAULT_IOU_THRESHOLD,
     DEFAULT_L2_MAX,
     perception_score,

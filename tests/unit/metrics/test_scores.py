@@ -1,4 +1,5 @@
-"""Pure reward scores: IoU, Hungarian matching, perception / prediction / planning, table cases + invariants."""
+"""Pure scores (``metrics.scores``, the rewards' terms) and the box matching under them (``boxes``): IoU,
+Hungarian matching, perception / prediction / planning, table cases + invariants."""
 
 from __future__ import annotations
 
@@ -8,9 +9,8 @@ from itertools import pairwise
 import numpy as np
 import pytest
 
-from autodrive_p3.rewards.scores import (
-    iou_matrix,
-    match,
+from autodrive_p3.boxes import iou_matrix, match
+from autodrive_p3.metrics.scores import (
     perception_score,
     planning_score,
     planning_scores,

@@ -1,0 +1,61 @@
+"""Box geometry shared by the data checks, the scores and the rewards: 2D IoU and one-to-one matching.
+
+Bottom layer (beside :mod:`autodrive_p3.types`): the CoT verification (``data.cot.verify``) and the detection
+scores (``metrics.scores``) match boxes with the same assignment, so neither imports the other.
+
+Boxes are axis-aligned ``[x1, y1, x2, y2]`` in continuous pixel coordinates of the model-input frame.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from functools import lru_cache
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+Box = Sequence[float]
+
+DEFAULT_IOU_THRESHOLD = 0.5  # the authors' release and the usual detection convention
+
+
+def iou_matrix(pred: Sequence[Box], gt: Sequence[Box]) -> np.ndarray:
+    """float (P, G) IoU of axis-aligned boxes [x1, y1, x2, y2] (continuous coordinates); degenerate boxes -> 0.
+
+    A degenerate box (x2 <= x1 or y2 <= y1) has zero clipped area and zero clipped overlap, hence IoU 0.
+
+    >>> iou_matrix([(0, 0, 2, 2)], [(1, 0, 3, 2), (2, 0, 1, 2)]).round(4).tolist()
+    [[0.3333, 0.0]]
+    """
+    p = np.asarray(pred, dtype=np.float64).reshape(-1, 4)
+    g = np.asarray(gt, dtype=np.float64).reshape(-1, 4)
+    wh = np.minimum(p[:, None, 2:], g[None, :, 2:]) - np.maximum(p[:, None, :2], g[None, :, :2])
+    inter = np.prod(np.clip(wh, 0.0, None), axis=-1)
+    area_p = np.prod(np.clip(p[:, 2:] - p[:, :2], 0.0, None), axis=-1)
+    area_g = np.prod(np.clip(g[:, 2:] - g[:, :2], 0.0, None), axis=-1)
+    union = area_p[:, None] + area_g[None, :] - inter
+    return np.divide(inter, union, out=np.zeros_like(inter), where=union > 0)
+
+
+def match(
+    pred: Sequence[Box], gt: Sequence[Box], iou_threshold: float = DEFAULT_IOU_THRESHOLD
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """True-positive pairs (pred index, gt index, IoU) of the Hungarian assignment on 1 - IoU."""
+    if not len(pred) or not len(gt):
+        empty = np.zeros(0, np.intp)
+        return empty, empty, np.zeros(0)
+    return _match(tuple(map(tuple, pred)), tuple(map(tuple, gt)), iou_threshold)
+
+
+@lru_cache(maxsize=8192)
+def _match(pred: tuple, gt: tuple, iou_threshold: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    # Cached: a P3 answer usually repeats its perception boxes in answer_prediction, so the perception and the
+    # prediction rewards of one completion share the assignment. Returned arrays are read-only.
+    iou = iou_matrix(pred, gt)
+    rows, cols = linear_sum_assignment(1.0 - iou)
+    vals = iou[rows, cols]
+    keep = vals >= iou_threshold
+    out = rows[keep], cols[keep], vals[keep]
+    for a in out:
+        a.flags.writeable = False
+    return out
