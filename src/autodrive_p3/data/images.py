@@ -12,10 +12,11 @@ Example:
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 from PIL import Image, UnidentifiedImageError
+
+from autodrive_p3.atomic import atomic_path
 
 
 class ImageError(ValueError):
@@ -42,11 +43,8 @@ def load_image(path: str | Path, draft: tuple[int, int] | None = None) -> Image.
 
 def save_frame(image: Image.Image, path: str | Path, quality: int) -> None:
     """Write a JPEG atomically (temp file + rename), creating the folder."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    image.save(tmp, format="JPEG", quality=quality)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        image.save(tmp, format="JPEG", quality=quality)
 
 
 def repo_relative(path: str | Path) -> str:

@@ -18,13 +18,13 @@ Example:
 
 from __future__ import annotations
 
-import os
 from collections.abc import Iterable
 from pathlib import Path
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from autodrive_p3.atomic import atomic_path
 from autodrive_p3.types import SCHEMA_VERSION, Sample
 
 _POINTS = pa.list_(pa.list_(pa.float64()))
@@ -75,11 +75,8 @@ def samples_table(samples: Iterable[Sample]) -> pa.Table:
 
 def write_table(table: pa.Table, path: str | Path) -> None:
     """Atomically write ``table`` to ``path`` (parent folders created)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    pq.write_table(table, tmp)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        pq.write_table(table, tmp)
 
 
 def write_samples(samples: Iterable[Sample], path: str | Path) -> None:

@@ -28,6 +28,7 @@ from typing import Any
 import httpx
 from tqdm import tqdm
 
+from autodrive_p3.atomic import write_text
 from autodrive_p3.config import CotOpenAIConfig
 from autodrive_p3.data.cot.prompts import perception_prompt, prediction_planning_prompt
 from autodrive_p3.data.cot.teacher import Perceived, StageOutput
@@ -177,9 +178,5 @@ class OpenAITeacher:
     def _cache_put(self, key: str, out: StageOutput) -> None:
         if self.cache_dir is None:
             return
-        path = self.cache_dir / key[:2] / f"{key}.json"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}-{threading.get_ident()}")
         rec = {"text": out.text, "prompt_tokens": out.prompt_tokens, "completion_tokens": out.completion_tokens}
-        tmp.write_text(json.dumps(rec))
-        os.replace(tmp, path)
+        write_text(self.cache_dir / key[:2] / f"{key}.json", json.dumps(rec))
