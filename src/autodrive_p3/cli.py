@@ -65,8 +65,14 @@ def world_show_navsim(
 
 @score_app.command("navsim")
 def score_navsim(
-    cases: Path = typer.Option(..., help="metric cases JSONL (p3-metric-case/1, one per line)"),
-    trajectories: Path = typer.Option(..., help='trajectories JSONL: {"token": ..., "poses": [[x, y, h] x 8], ...}'),
+    cases: Path = typer.Option(..., help="metric cases: a JSONL file (p3-metric-case/1) or a folder of them"),
+    trajectories: Path | None = typer.Option(
+        None, help='trajectories JSONL: {"token": ..., "poses": [[x, y, h] x 8], ...} (or --predictions)'
+    ),
+    predictions: Path | None = typer.Option(
+        None, help="the evaluate stage's predictions.parquet (or JSONL: sample_id + text or planning); needs --samples"
+    ),
+    samples: Path | None = typer.Option(None, help="P3 samples Parquet of --predictions (data/p3/navsim/...)"),
     version: str = typer.Option("v1", help="v1 (PDMS, navsim v1.1) or v2 (EPDMS, navsim main)"),
     human_filter: bool = typer.Option(False, "--human-filter", help="v2 human penalty filter"),
     extended_comfort: bool = typer.Option(False, "--extended-comfort", help="v2 EC between consecutive frames"),
@@ -75,47 +81,52 @@ def score_navsim(
 ) -> None:
     """NAVSIM PDM score of every trajectory: one JSON line per trajectory; the dataset means go to stderr."""
     import json
-    import os
     import sys
 
+    from autodrive_p3.atomic import write_text
+    from autodrive_p3.evaluation.predictions import navsim_trajectories
     from autodrive_p3.metrics.pdms import aggregate
-    from autodrive_p3.metrics.pdms_batch import score_files, to_json_line
+    from autodrive_p3.metrics.pdms_batch import read_trajectories, score_trajectories, to_json_line
 
     if version not in ("v1", "v2"):
         raise typer.BadParameter(f"--version must be v1 or v2, got {version!r}")
-    rows = score_files(cases, trajectories, version, human_filter, workers, extended_comfort)  # type: ignore[arg-type]
+    if (trajectories is None) == (predictions is None) or (predictions is not None and samples is None):
+        raise typer.BadParameter("give --trajectories, or --predictions with --samples")
+    if trajectories is not None:
+        records, source = read_trajectories(trajectories), trajectories
+    else:
+        records, source = navsim_trajectories(predictions, samples), predictions
+    args = (version, human_filter, workers, extended_comfort)
+    rows = score_trajectories(cases, records, *args, trajectories_path=source)  # type: ignore[arg-type]
     text = "".join(to_json_line(r) + "\n" for r in rows)
     if out is None:
         sys.stdout.write(text)
     else:
-        tmp = out.with_name(out.name + ".tmp")
-        tmp.write_text(text)
-        os.replace(tmp, out)
+        write_text(out, text)
     numeric = [{k: v for k, v in r.items() if isinstance(v, float)} for r in rows]
     print(json.dumps(aggregate(numeric)), file=sys.stderr)
 
 
 @score_app.command("nuscenes")
 def score_nuscenes(
-    predictions: Path = typer.Option(..., help="JSONL or Parquet: sample_id + trajectory (6 x [x, y]) or completion"),
+    predictions: Path = typer.Option(
+        ..., help="the evaluate stage's predictions.parquet, or JSONL / Parquet: sample_id + text or planning"
+    ),
     samples: Path = typer.Option(..., help="P3 samples Parquet (data/p3/nuscenes/samples.parquet)"),
     occupancy: Path | None = typer.Option(None, help="occupancy.parquet (default: next to --samples)"),
     out: Path | None = typer.Option(None, help="write the metrics JSON here (atomically) instead of stdout"),
 ) -> None:
-    """nuScenes open-loop L2 and collision (ST-P3 and UniAD conventions) of a predictions file."""
+    """nuScenes open-loop L2 and collision (ST-P3 and UniAD), by the evaluate stage's rules, of a predictions file."""
     import json
-    import os
 
-    from autodrive_p3.metrics.nuscenes import score_nuscenes as score
+    from autodrive_p3.atomic import write_text
+    from autodrive_p3.evaluation.predictions import score_nuscenes as score
 
     text = json.dumps(score(predictions, samples, occupancy), indent=2)
     if out is None:
         print(text)
         return
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
-    tmp.write_text(text + "\n")
-    os.replace(tmp, out)
+    write_text(out, text + "\n")
     print(f"wrote {out}")
 
 

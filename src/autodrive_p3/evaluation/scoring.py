@@ -1,8 +1,9 @@
 """Score a policy's answers on a benchmark's test split: parse, fall back, and compute the published metrics.
 
-Per sample (one row of ``predictions.parquet``): the raw answer, whether it parsed (``answer.parse`` with the
-benchmark's waypoint count) and why not, the trajectory scored, whether it is the fallback, the perception and
-prediction scores (the rewards' detection terms, ``metrics.scores``), latency and generated tokens.
+Per sample (one row of ``predictions.parquet``, :func:`score_answer`): the raw answer, whether it parsed
+(``answer.parse`` with the benchmark's waypoint count) and why not, the trajectory scored, whether it is the
+fallback, the perception and prediction scores (the rewards' detection terms, ``metrics.scores``), latency and
+generated tokens.
 
 Unparsable answers (documented fallback): they count in ``unparsable_rate``, score 0 for perception and
 prediction, and are planned by the constant-velocity baseline (:func:`baselines.constant_velocity`) for L2,
@@ -12,103 +13,122 @@ parses scores exactly like the constant-velocity baseline on planning.
 Benchmark metrics:
 
 * nuScenes: L2 (m) and collision rate (%) at 1 / 2 / 3 s and their average, in both the ST-P3 and the UniAD
-  conventions (``metrics.open_loop`` on ``occupancy.parquet`` rasterised per convention).
+  conventions (``metrics.nuscenes`` on ``occupancy.parquet`` rasterised per convention), every sample scored with
+  its invalid future steps masked (docs/metrics.md).
 * NAVSIM: PDMS (v1) with NC, DAC, DDC, EP, TTC, C, and EPDMS (v2) with every sub-metric and EC, with the human
   penalty filter off and on (``metrics.pdms``), one trajectory per metric case.
+
+These functions are the one scoring path: the evaluate stage calls them on its generations, ``autodrive-p3 score``
+on a predictions file (:mod:`autodrive_p3.evaluation.predictions`), so the two give the same numbers.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from autodrive_p3.answer import parse
+from autodrive_p3.data.occupancy import read_occupancy
 from autodrive_p3.evaluation.baselines import constant_velocity
 from autodrive_p3.metrics.metric_case import read_cases_folder  # noqa: F401  (stages import it from here)
+from autodrive_p3.metrics.nuscenes import open_loop_metrics
+from autodrive_p3.metrics.occupancy import rasterize
+from autodrive_p3.metrics.open_loop import CONVENTIONS, Convention
+from autodrive_p3.metrics.scores import perception_score, prediction_score
 from autodrive_p3.policy.generate import Generation
 from autodrive_p3.types import HORIZON, Sample
 
 
+def score_answer(sample: Sample, text: str) -> dict[str, Any]:
+    """The scores of one raw answer: parse (or the constant-velocity fallback), plan, perception, prediction."""
+    a = parse(text, n_waypoints=HORIZON[sample.source])
+    gt_boxes = [o.bbox_2d for o in sample.key_objects]
+    if a.ok:
+        plan = [list(p) for p in a.planning]
+        perc = perception_score([o.bbox_2d for o in a.perception], gt_boxes)
+        pred = prediction_score(
+            [o.bbox_2d for o in a.prediction],
+            [o.action for o in a.prediction],
+            gt_boxes,
+            [o.action for o in sample.key_objects],
+        )
+    else:
+        plan, perc, pred = constant_velocity(sample), 0.0, 0.0
+    return {
+        "parsed": bool(a.ok),
+        "failure": "" if a.ok else a.reason,
+        "fallback": not a.ok,
+        "planning": plan,
+        "perception": perc,
+        "prediction": pred,
+        "l2_mean": float(np.linalg.norm(np.asarray(plan)[:, :2] - np.asarray(sample.future), axis=-1).mean()),
+    }
+
+
 def score_answers(samples: list[Sample], generations: list[Generation], perceives: bool) -> list[dict[str, Any]]:
     """One row per sample (input order); ``perceives=False`` leaves perception / prediction as NaN."""
-    from autodrive_p3.answer import parse
-    from autodrive_p3.metrics.scores import perception_score, prediction_score
-
     if [g.sample_id for g in generations] != [s.sample_id for s in samples]:
         raise ValueError("generations do not answer the samples in order")
     rows = []
     for s, g in zip(samples, generations, strict=True):
-        a = parse(g.text, n_waypoints=HORIZON[s.source])
-        gt_boxes = [o.bbox_2d for o in s.key_objects]
-        if a.ok:
-            plan = [list(p) for p in a.planning]
-            perc = perception_score([o.bbox_2d for o in a.perception], gt_boxes)
-            pred = prediction_score(
-                [o.bbox_2d for o in a.prediction],
-                [o.action for o in a.prediction],
-                gt_boxes,
-                [o.action for o in s.key_objects],
-            )
-        else:
-            plan, perc, pred = constant_velocity(s), 0.0, 0.0
-        rows.append(
-            {
-                "sample_id": s.sample_id,
-                "source": s.source,
-                "text": g.text,
-                "parsed": bool(a.ok),
-                "failure": "" if a.ok else a.reason,
-                "fallback": not a.ok,
-                "planning": plan,
-                "perception": perc if perceives else math.nan,
-                "prediction": pred if perceives else math.nan,
-                "l2_mean": float(np.linalg.norm(np.asarray(plan)[:, :2] - np.asarray(s.future), axis=-1).mean()),
-                "latency_s": g.latency_s,
-                "new_tokens": g.new_tokens,
-            }
-        )
+        row = {"sample_id": s.sample_id, "source": s.source, "text": g.text, **score_answer(s, g.text)}
+        if not perceives:
+            row["perception"] = row["prediction"] = math.nan
+        rows.append({**row, "latency_s": g.latency_s, "new_tokens": g.new_tokens})
     return rows
+
+
+def answer_summary(rows: list[dict[str, Any]]) -> dict[str, float]:
+    """Sample count, parse rate, perception / prediction means (NaN rows, trajectory-only answers, left out)."""
+    n = len(rows)
+    out = {"n": float(n), "unparsable_rate": sum(not r["parsed"] for r in rows) / n}
+    for key in ("perception", "prediction"):
+        vals = [r[key] for r in rows if not math.isnan(r[key])]
+        if vals:
+            out[key] = float(np.mean(vals))
+    return out
 
 
 def summary(rows: list[dict[str, Any]]) -> dict[str, float]:
     """Benchmark-independent figures: parse rate, perception / prediction means, latency and throughput."""
-    n = len(rows)
     lat = np.array([r["latency_s"] for r in rows])
+    answers = answer_summary(rows)
     out = {
-        "n": float(n),
-        "unparsable_rate": sum(not r["parsed"] for r in rows) / n,
+        "n": answers.pop("n"),
+        "unparsable_rate": answers.pop("unparsable_rate"),
         "latency_mean_s": float(lat.mean()),
         "latency_p90_s": float(np.quantile(lat, 0.9)),
         "hz": float(1.0 / lat.mean()) if lat.mean() > 0 else math.inf,
         "new_tokens_mean": float(np.mean([r["new_tokens"] for r in rows])),
     }
-    for key in ("perception", "prediction"):
-        vals = [r[key] for r in rows]
-        if not all(math.isnan(v) for v in vals):
-            out[key] = float(np.mean(vals))
-    return out
+    return {**out, **answers}
+
+
+def load_occupancy(
+    path: str | Path, metric_refs: Sequence[str], convention: Convention
+) -> tuple[np.ndarray, np.ndarray]:
+    """Occupancy bool (N, 6, 200, 200) and valid mask bool (N, 6) for ``metric_refs`` (in that order)."""
+    records = {rec["metric_ref"]: rec for rec in read_occupancy(path)}
+    absent = [m for m in metric_refs if m not in records]
+    if absent:
+        raise KeyError(f"{path}: no occupancy record for metric_ref {absent[0]!r} ({len(absent)} missing)")
+    return rasterize([records[m] for m in metric_refs], convention)
 
 
 def nuscenes_metrics(rows: list[dict[str, Any]], samples: list[Sample], occupancy: str | Path) -> dict[str, float]:
     """L2 and collision (percent) at 1/2/3 s + average, ``stp3/...`` and ``uniad/...`` keys."""
-    from autodrive_p3.metrics.occupancy import load_occupancy
-    from autodrive_p3.metrics.open_loop import evaluate
-
     pred = np.array([np.asarray(r["planning"])[:, :2] for r in rows])
     gt = np.array([s.future for s in samples])
     refs = [s.metric_ref for s in samples]
     out: dict[str, float] = {}
-    for convention in ("stp3", "uniad"):
+    for convention in CONVENTIONS:
         occ, valid = load_occupancy(occupancy, refs, convention)
-        r = evaluate(pred, gt, occ, mask=valid, convention=convention)
-        for kind, scale in (("l2", 1.0), ("collision", 100.0)):
-            vals = [r[f"{kind}_{t}s"] * scale for t in (1, 2, 3)]
-            for t, v in zip((1, 2, 3), vals, strict=True):
-                out[f"{convention}/{kind}_{t}s"] = float(v)
-            out[f"{convention}/{kind}_avg"] = float(np.mean(vals))
+        out.update(open_loop_metrics(pred, gt, occ, valid, convention))
+        del occ  # (N, 6, 200, 200) per convention: one at a time
     return out
 
 

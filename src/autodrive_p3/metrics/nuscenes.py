@@ -1,145 +1,47 @@
-"""Score nuScenes predictions from files: L2 / collision in both conventions (+ detection scores from raw text).
+"""nuScenes open-loop planning metrics as reported: L2 (m) and collision rate (%) at 1 / 2 / 3 s and their average.
 
-What ``autodrive-p3 score nuscenes`` runs. Inputs:
+The one nuScenes scorer behind both the evaluate stage and ``autodrive-p3 score nuscenes`` (both reach it through
+:func:`autodrive_p3.evaluation.scoring.nuscenes_metrics`). Its rules (docs/metrics.md, "nuScenes"):
 
-* **predictions** (``.jsonl``: one JSON object per line, or ``.parquet``): one record per sample with
-  ``sample_id`` (str) and either ``trajectory`` (``[[x, y], ...]`` 6 waypoints in the answer frame = the current
-  LIDAR_TOP frame, metres; null = no answer) or ``completion`` (the model's raw six-tag text, parsed with
-  :func:`autodrive_p3.answer.parse`). If both are present, ``trajectory`` wins for the planning metrics.
-  Records with a ``completion`` also get the perception / prediction scores (the rewards' terms, averaged over
-  those records; unparsable text scores 0).
-* **samples**: the P3 samples Parquet (``data/p3/nuscenes/samples.parquet``); GT = ``future``, the occupancy
-  record = ``metric_ref``.
-* **occupancy**: ``occupancy.parquet`` (default: next to the samples file), rasterised per convention.
+* every sample is scored, in both conventions, with the occupancy's ``valid`` mask: an invalid future step adds 0
+  to L2 and never collides, and the sample still counts in the denominator;
+* the caller plans an unparsable answer with the constant-velocity fallback before it gets here, so every sample
+  has a trajectory (that is :func:`autodrive_p3.evaluation.scoring.score_answer`'s job, not this pure function's);
+* keys are ``<convention>/l2_<t>s``, ``<convention>/l2_avg``, ``<convention>/collision_<t>s`` (percent) and
+  ``<convention>/collision_avg``.
 
-A missing or unparsable answer is counted (``n_unparsable``) and scored with the fallback trajectory *hold
-position* (6 x [0, 0]), so every sample stays in the denominators and numbers remain comparable across models.
-
-Protocol sample sets (metrics.md §1.5): ``uniad`` evaluates every predicted sample with the occupancy's ``valid``
-mask (invalid steps add 0 to L2 and never collide); ``stp3`` evaluates the samples whose 6 future steps are all
-valid (ST-P3 additionally requires 2 past key frames, which the data build already guarantees: it keeps key
-frames with 3 s of history).
+Example:
+    >>> import numpy as np
+    >>> gt = np.stack([np.zeros(6), np.arange(1, 7) * 2.0], -1)[None]    # 2 m per step straight ahead
+    >>> occ, valid = np.zeros((1, 6, 200, 200), bool), np.ones((1, 6), bool)
+    >>> m = open_loop_metrics(gt + [1.0, 0.0], gt, occ, valid, "uniad")  # 1 m to the right, nothing to hit
+    >>> m["uniad/l2_avg"], m["uniad/collision_3s"]
+    (1.0, 0.0)
 """
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
-from typing import Any
-
 import numpy as np
-import pyarrow.parquet as pq
 
-from autodrive_p3.answer import parse
-from autodrive_p3.data.store import read_samples
-from autodrive_p3.metrics.occupancy import load_occupancy
-from autodrive_p3.metrics.open_loop import N_STEPS, evaluate
-from autodrive_p3.metrics.scores import perception_score, prediction_score
-
-FALLBACK = np.zeros((N_STEPS, 2))  # hold position
+from autodrive_p3.metrics.open_loop import HORIZONS_S, Convention, evaluate
 
 
-def read_predictions(path: str | Path) -> list[dict[str, Any]]:
-    """Prediction records from ``.jsonl`` or ``.parquet``; errors name the file, the line and the field."""
-    path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"{path}: predictions file not found")
-    if path.suffix == ".parquet":
-        records = pq.read_table(path).to_pylist()
-        where = [f"{path}: row {i}" for i in range(len(records))]
-    else:
-        records, where = [], []
-        for lineno, line in enumerate(path.read_text().splitlines(), 1):
-            if not line.strip():
-                continue
-            try:
-                records.append(json.loads(line))
-            except json.JSONDecodeError as e:
-                raise ValueError(f"{path}:{lineno}: not valid JSON: {e.msg}") from None
-            where.append(f"{path}:{lineno}")
-    for rec, loc in zip(records, where, strict=True):
-        if not isinstance(rec, dict) or not isinstance(rec.get("sample_id"), str):
-            raise ValueError(f"{loc}: expected an object with a string 'sample_id'")
-        if "trajectory" not in rec and "completion" not in rec:
-            raise ValueError(f"{loc}: expected a 'trajectory' or a 'completion' field")
-    return records
+def open_loop_metrics(
+    pred: np.ndarray, gt: np.ndarray, occupancy: np.ndarray, valid: np.ndarray, convention: Convention
+) -> dict[str, float]:
+    """The reported L2 / collision figures of one convention.
 
-
-def _trajectory(rec: dict[str, Any]) -> np.ndarray | None:
-    traj = rec.get("trajectory")
-    if traj is None and rec.get("completion") is not None:
-        answer = parse(rec["completion"], N_STEPS)
-        traj = answer.planning if answer.ok else None
-    if traj is None:
-        return None
-    a = np.asarray(traj, dtype=np.float64)
-    if a.ndim != 2 or a.shape[0] != N_STEPS or a.shape[1] < 2 or not np.isfinite(a).all():
-        return None
-    return a[:, :2]
-
-
-def score_nuscenes(
-    predictions: str | Path, samples: str | Path, occupancy: str | Path | None = None
-) -> dict[str, Any]:
-    """The metrics dict (JSON-ready) of a predictions file against the samples and their collision GT."""
-    samples = Path(samples)
-    occupancy = Path(occupancy) if occupancy is not None else samples.with_name("occupancy.parquet")
-    records = read_predictions(predictions)
-    by_id = {s.sample_id: s for s in read_samples(samples)}
-    seen: set[str] = set()
-    for rec in records:
-        sid = rec["sample_id"]
-        if sid not in by_id:
-            raise KeyError(f"{predictions}: sample_id {sid!r} is not in {samples}")
-        if sid in seen:
-            raise ValueError(f"{predictions}: sample_id {sid!r} predicted twice")
-        if by_id[sid].source != "nuscenes":
-            raise ValueError(f"{samples}: sample {sid!r} is a {by_id[sid].source} sample, not nuscenes")
-        seen.add(sid)
-    if not records:
-        raise ValueError(f"{predictions}: no predictions")
-    chosen = [by_id[r["sample_id"]] for r in records]
-    trajs = [_trajectory(r) for r in records]
-    pred = np.stack([FALLBACK if t is None else t for t in trajs])
-    gt = np.asarray([s.future for s in chosen], dtype=np.float64)
-    refs = [s.metric_ref for s in chosen]
-    out: dict[str, Any] = {
-        "n_predictions": len(records),
-        "n_unparsable": sum(t is None for t in trajs),
-    }
-    out["unparsable_rate"] = out["n_unparsable"] / len(records)
-    for convention in ("stp3", "uniad"):
-        occ, valid = load_occupancy(occupancy, refs, convention)
-        if convention == "stp3":
-            keep = valid.all(axis=1)
-            if not keep.any():
-                raise ValueError(f"{occupancy}: no predicted sample has all {N_STEPS} future steps valid (ST-P3)")
-            result = evaluate(pred[keep], gt[keep], occ[keep], convention="stp3")
-        else:
-            result = evaluate(pred, gt, occ, mask=valid, convention="uniad")
-        out[convention] = {k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in result.items()}
-        del occ
-    # Detection scores (the perception / prediction rewards' terms), over the records that carry raw text.
-    with_text = [(r["completion"], s) for r, s in zip(records, chosen, strict=True) if r.get("completion") is not None]
-    if with_text:
-        perc, pred_scores = [], []
-        for text, s in with_text:
-            a = parse(text, N_STEPS)
-            if not a.ok:
-                perc.append(0.0)
-                pred_scores.append(0.0)
-                continue
-            gt_boxes = [k.bbox_2d for k in s.key_objects]
-            perc.append(perception_score([o.bbox_2d for o in a.perception], gt_boxes))
-            pred_scores.append(
-                prediction_score(
-                    [o.bbox_2d for o in a.prediction],
-                    [o.action for o in a.prediction],
-                    gt_boxes,
-                    [k.action for k in s.key_objects],
-                )
-            )
-        out["n_completions"] = len(with_text)
-        out["perception_score"] = float(np.mean(perc))
-        out["prediction_score"] = float(np.mean(pred_scores))
+    Args:
+        pred, gt: float (N, 6, 2) answer-frame waypoints (x right, y forward, metres), 0.5 s apart.
+        occupancy: bool (N, 6, 200, 200) in the convention's layout (``metrics.occupancy.rasterize``).
+        valid: bool (N, 6), True where the ground-truth future step exists.
+        convention: "stp3" or "uniad" (how a horizon's value is read off the per-step values).
+    """
+    r = evaluate(pred, gt, occupancy, mask=valid, convention=convention)
+    out: dict[str, float] = {}
+    for kind, scale in (("l2", 1.0), ("collision", 100.0)):
+        vals = [r[f"{kind}_{t}s"] * scale for t in HORIZONS_S]
+        for t, v in zip(HORIZONS_S, vals, strict=True):
+            out[f"{convention}/{kind}_{t}s"] = float(v)
+        out[f"{convention}/{kind}_avg"] = float(np.mean(vals))
     return out

@@ -31,7 +31,6 @@ Example:
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
-from pathlib import Path
 from typing import Any
 
 import cv2
@@ -119,21 +118,3 @@ def rasterize(records: Sequence[Mapping[str, Any]], convention: Convention) -> t
         for step, boxes in by_step.items():
             occ[i, step - 1] = rasterize_frame(boxes, convention)
     return occ, valid
-
-
-def read_occupancy(path: str | Path) -> dict[str, dict[str, Any]]:
-    """``metric_ref -> record`` from an ``occupancy.parquet`` (schema checked by the data package's reader)."""
-    from autodrive_p3.data.occupancy import read_occupancy as read_rows
-
-    return {rec["metric_ref"]: rec for rec in read_rows(path)}
-
-
-def load_occupancy(
-    path: str | Path, metric_refs: Sequence[str], convention: Convention
-) -> tuple[np.ndarray, np.ndarray]:
-    """Occupancy and valid mask for ``metric_refs`` (in that order) from an ``occupancy.parquet``."""
-    records = read_occupancy(path)
-    absent = [m for m in metric_refs if m not in records]
-    if absent:
-        raise KeyError(f"{path}: no occupancy record for metric_ref {absent[0]!r} ({len(absent)} missing)")
-    return rasterize([records[m] for m in metric_refs], convention)

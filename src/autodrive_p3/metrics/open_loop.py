@@ -188,13 +188,6 @@ def evaluate(
     return out
 
 
-def rasterize(records, convention: Convention) -> tuple[np.ndarray, np.ndarray]:
-    """The collision GT of stored future boxes: :func:`autodrive_p3.metrics.occupancy.rasterize` (see there)."""
-    from autodrive_p3.metrics.occupancy import rasterize as _rasterize  # that module imports this one
-
-    return _rasterize(records, convention)
-
-
 def evaluate_loop(pred, gt, occupancy, mask=None, convention: Convention = "stp3") -> dict:
     """Per-sample, per-step reference loop of :func:`evaluate` (for tests: loop == vectorised)."""
     n = len(pred)

@@ -1,4 +1,4 @@
-"""Score a JSONL of trajectories against a JSONL of metric cases, in parallel (``autodrive-p3 score navsim``).
+"""Score trajectories against metric cases, in parallel (``autodrive-p3 score navsim``).
 
 Trajectories file: one JSON object per line, ``{"token": <metric case token>, "poses": [[x, y, heading] x 8], ...}``
 (relative to the rear axle at t0, 0.5 s apart); any other keys (``id``, ``sample_id``, ``rollout``...) are copied to
@@ -20,7 +20,7 @@ import numpy as np
 from tqdm import tqdm
 
 from autodrive_p3.metrics import pdms
-from autodrive_p3.metrics.metric_case import read_cases
+from autodrive_p3.metrics.metric_case import read_cases, read_cases_folder
 
 _WORKER_CASES: dict[str, dict] = {}
 
@@ -48,7 +48,10 @@ def read_trajectories(path: str | Path) -> list[dict]:
 
 def _load_cases(cases_path: str) -> None:
     _WORKER_CASES.clear()
-    _WORKER_CASES.update({c["token"]: c for c in read_cases(cases_path)})
+    if Path(cases_path).is_dir():
+        _WORKER_CASES.update(read_cases_folder(cases_path))
+    else:
+        _WORKER_CASES.update({c["token"]: c for c in read_cases(cases_path)})
 
 
 def _score_group(task: tuple[str, list[int], list, str, bool]) -> tuple[list[int], list[dict], np.ndarray]:
@@ -67,9 +70,28 @@ def score_files(
     progress: bool = True,
 ) -> list[dict]:
     """Score every trajectory line; returns the output rows in input order."""
+    trajectories = read_trajectories(trajectories_path)
+    return score_trajectories(
+        cases_path, trajectories, version, human_penalty_filter, workers, extended_comfort, progress, trajectories_path
+    )
+
+
+def score_trajectories(
+    cases_path: str | Path,
+    trajectories: list[dict],
+    version: pdms.Version = "v1",
+    human_penalty_filter: bool = False,
+    workers: int = 1,
+    extended_comfort: bool = False,
+    progress: bool = True,
+    trajectories_path: str | Path = "trajectories",
+) -> list[dict]:
+    """Score trajectory records (``token``, ``poses`` 8 x 3, any other keys copied); rows in input order.
+
+    ``cases_path`` is a metric-case JSONL file or a folder of them (the evaluate stage's ``evaluate.navsim_cases``).
+    """
     if extended_comfort and version != "v2":
         raise ValueError("extended comfort exists in navsim v2 only (use version v2)")
-    trajectories = read_trajectories(trajectories_path)
     _load_cases(str(cases_path))  # validates every case up front; forked workers inherit them
     cases = dict(_WORKER_CASES)
     groups: dict[str, list[int]] = {}

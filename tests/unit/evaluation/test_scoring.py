@@ -5,6 +5,8 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import pyarrow as pa
+import pyarrow.parquet as pq
 import pytest
 
 pytest.importorskip("autodrive_p3.metrics.open_loop")  # lands with P3-05
@@ -12,7 +14,13 @@ pytest.importorskip("autodrive_p3.metrics.pdms")  # lands with P3-08
 
 from autodrive_p3.answer import target_text  # noqa: E402
 from autodrive_p3.evaluation.baselines import BaselinePolicy, constant_velocity  # noqa: E402
-from autodrive_p3.evaluation.scoring import navsim_metrics, nuscenes_metrics, score_answers, summary  # noqa: E402
+from autodrive_p3.evaluation.scoring import (  # noqa: E402
+    load_occupancy,
+    navsim_metrics,
+    nuscenes_metrics,
+    score_answers,
+    summary,
+)
 from autodrive_p3.policy.generate import Generation  # noqa: E402
 from tests.factories import make_sample, straight_case, write_occupancy  # noqa: E402
 
@@ -116,3 +124,26 @@ def test_navsim_reference_plan_scores_one_and_fallback_is_constant_velocity(tmp_
         assert m[f"epdms_v2/{key}"] == 1.0
     with pytest.raises(KeyError, match="case0"):
         navsim_metrics(rows, samples, {})
+
+
+def test_occupancy_parquet_contract(tmp_path):
+    # the occupancy.parquet schema of HELPERS.md reads back in the requested order
+    path = tmp_path / "occupancy.parquet"
+    rows = [
+        {
+            "metric_ref": "t1",
+            "valid": [True] * 6,
+            "boxes": [
+                dict(step=2, x=0.0, y=10.0, yaw=math.pi / 2, length=4.0, width=2.0, category="vehicle.car", seen=True)
+            ],
+        },
+        {"metric_ref": "t2", "valid": [True] * 6, "boxes": []},
+    ]
+    write_occupancy(path, rows)
+    occ, valid = load_occupancy(path, ["t2", "t1"], "stp3")
+    assert not occ[0].any() and occ[1, 1].any() and valid.all()
+    with pytest.raises(KeyError, match="t3"):
+        load_occupancy(path, ["t3"], "stp3")
+    pq.write_table(pa.table({"metric_ref": ["x"]}), tmp_path / "bad.parquet")  # not written by write_occupancy
+    with pytest.raises(ValueError, match="bad.parquet: schema '\\(none\\)'"):
+        load_occupancy(tmp_path / "bad.parquet", ["x"], "stp3")

@@ -1,19 +1,15 @@
-"""Collision GT rasterisation: cells, layouts, class / seen filters, Parquet contract, metric consistency."""
+"""Collision GT rasterisation: cells, layouts, class / seen filters, metric consistency."""
 
 from __future__ import annotations
 
 import math
 
 import numpy as np
-import pyarrow as pa
-import pyarrow.parquet as pq
 import pytest
 
-from autodrive_p3.data.occupancy import write_occupancy
 from autodrive_p3.metrics.occupancy import (
     box_corners,
     keeps,
-    load_occupancy,
     rasterize,
     rasterize_frame,
 )
@@ -94,23 +90,6 @@ def test_rasterize_bad_step():
         rasterize([{"metric_ref": "a", "valid": [True] * 6, "boxes": [box(step=7)]}], "uniad")
 
 
-def test_parquet_contract(tmp_path):
-    # the occupancy.parquet schema of HELPERS.md reads back in the requested order
-    path = tmp_path / "occupancy.parquet"
-    rows = [
-        {"metric_ref": "t1", "valid": [True] * 6, "boxes": [box(step=2)]},
-        {"metric_ref": "t2", "valid": [True] * 6, "boxes": []},
-    ]
-    write_occupancy(rows, path)
-    occ, valid = load_occupancy(path, ["t2", "t1"], "stp3")
-    assert not occ[0].any() and occ[1, 1].any() and valid.all()
-    with pytest.raises(KeyError, match="t3"):
-        load_occupancy(path, ["t3"], "stp3")
-    pq.write_table(pa.table({"metric_ref": ["x"]}), tmp_path / "bad.parquet")  # not written by write_occupancy
-    with pytest.raises(ValueError, match="bad.parquet: schema '\\(none\\)'"):
-        load_occupancy(tmp_path / "bad.parquet", ["x"], "stp3")
-
-
 @pytest.mark.parametrize("convention", ["stp3", "uniad"])
 def test_same_physical_collision_in_both_conventions(convention):
     # a car stopped 8 m ahead in our lane: driving through it collides, changing lane 4 m to the left does not
@@ -121,13 +100,3 @@ def test_same_physical_collision_in_both_conventions(convention):
     r = evaluate(through, gt, occ, mask=valid, convention=convention)
     assert r["collision_per_step"].tolist() == [0, 1, 1, 1, 1, 0]  # 4..10 m ahead: through the car
     assert not evaluate(gt, gt, occ, mask=valid, convention=convention)["collision_per_step"].any()
-
-
-def test_open_loop_exposes_the_rasteriser():
-    # metrics.open_loop.rasterize is the same rasteriser (one implementation)
-    from autodrive_p3.metrics import open_loop
-
-    recs = [{"metric_ref": "a", "valid": [True] * 6, "boxes": [box(step=3, x=2.0)]}]
-    for conv in ("stp3", "uniad"):
-        a, b = open_loop.rasterize(recs, conv), rasterize(recs, conv)
-        assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1]) and a[0].any()
