@@ -3,6 +3,10 @@ stages:
     cmd: python -m stages.world
     deps:
       - stages/world.py
+      - src/autodrive_p3/config.py
+      - src/autodrive_p3/frames.py
+      - src/autodrive_p3/tracking.py
+      - src/autodrive_p3/types.py
       - src/autodrive_p3/world
     params:
       - common.seed
@@ -17,7 +21,12 @@ stages:
     cmd: python -m stages.build_data
     deps:
       - stages/build_data.py
+      - src/autodrive_p3/atomic.py
+      - src/autodrive_p3/config.py
       - src/autodrive_p3/data
+      - src/autodrive_p3/frames.py
+      - src/autodrive_p3/tracking.py
+      - src/autodrive_p3/types.py
       - ${common.data_dir}/${build_data.nuscenes_root}
       - ${common.data_dir}/${build_data.navsim_root}
     params:
@@ -36,8 +45,12 @@ stages:
     cmd: python -m stages.dataset_report
     deps:
       - stages/dataset_report.py
+      - src/autodrive_p3/atomic.py
+      - src/autodrive_p3/config.py
       - src/autodrive_p3/data/report.py
       - src/autodrive_p3/data/store.py
+      - src/autodrive_p3/tracking.py
+      - src/autodrive_p3/types.py
       - ${common.data_dir}/p3/nuscenes/samples.parquet
       - ${common.data_dir}/p3/navsim/samples.parquet
     params:
@@ -62,10 +75,16 @@ stages:
     cmd: python -m stages.base_model
     deps:
       - stages/base_model.py
-      - src/autodrive_p3/policy/tiny.py
-      - src/autodrive_p3/policy/model.py
       - src/autodrive_p3/answer.py
+      - src/autodrive_p3/atomic.py
+      - src/autodrive_p3/config.py
       - src/autodrive_p3/data/prompts.py
+      - src/autodrive_p3/data/sources.py
+      - src/autodrive_p3/data/store.py
+      - src/autodrive_p3/policy/model.py
+      - src/autodrive_p3/policy/tiny.py
+      - src/autodrive_p3/tracking.py
+      - src/autodrive_p3/types.py
       - ${common.data_dir}/p3/nuscenes/samples.parquet
       - ${common.data_dir}/p3/navsim/samples.parquet
     params:
@@ -81,14 +100,21 @@ stages:
     cmd: python -m stages.sft
     deps:
       - stages/sft.py
-      - src/autodrive_p3/training/sft.py
       - src/autodrive_p3/answer.py
+      - src/autodrive_p3/atomic.py
+      - src/autodrive_p3/config.py
       - src/autodrive_p3/data/prompts.py
       - src/autodrive_p3/data/sources.py
+      - src/autodrive_p3/data/store.py
       - src/autodrive_p3/policy/model.py
+      - src/autodrive_p3/tracking.py
+      - src/autodrive_p3/training/sft.py
+      - src/autodrive_p3/types.py
       - ${common.models_dir}/base
       - ${common.data_dir}/p3/nuscenes/samples.parquet
       - ${common.data_dir}/p3/navsim/samples.parquet
+      - ${common.data_dir}/p3/nuscenes/cot.parquet
+      - ${common.data_dir}/p3/navsim/cot.parquet
     params:
       - common.seed
       - sft
@@ -109,12 +135,21 @@ stages:
     cmd: python -m stages.evaluate
     deps:
       - stages/evaluate.py
-      - src/autodrive_p3/evaluation
-      - src/autodrive_p3/policy
       - src/autodrive_p3/answer.py
+      - src/autodrive_p3/atomic.py
+      - src/autodrive_p3/boxes.py
+      - src/autodrive_p3/config.py
+      - src/autodrive_p3/data/occupancy.py
       - src/autodrive_p3/data/prompts.py
+      - src/autodrive_p3/data/sources.py
+      - src/autodrive_p3/data/store.py
+      - src/autodrive_p3/evaluation
+      - src/autodrive_p3/frames.py
       - src/autodrive_p3/metrics
+      - src/autodrive_p3/policy
       - src/autodrive_p3/rewards
+      - src/autodrive_p3/tracking.py
+      - src/autodrive_p3/types.py
       - ${common.models_dir}/base
       - ${common.models_dir}/sft
       - ${common.models_dir}/grpo/${grpo.variant}
@@ -132,9 +167,14 @@ stages:
     cmd: python -m stages.cot
     deps:
       - stages/cot.py
-      - src/autodrive_p3/data/cot
       - src/autodrive_p3/answer.py
+      - src/autodrive_p3/atomic.py
       - src/autodrive_p3/boxes.py
+      - src/autodrive_p3/config.py
+      - src/autodrive_p3/data/cot
+      - src/autodrive_p3/data/store.py
+      - src/autodrive_p3/tracking.py
+      - src/autodrive_p3/types.py
       - ${common.data_dir}/p3/nuscenes/samples.parquet
       - ${common.data_dir}/p3/nuscenes/frames
       - ${common.data_dir}/p3/navsim/samples.parquet
@@ -162,13 +202,24 @@ stages:
     cmd: python -m stages.grpo
     deps:
       - stages/grpo.py
-      - src/autodrive_p3/training/grpo.py
-      - src/autodrive_p3/rewards
-      - src/autodrive_p3/policy
       - src/autodrive_p3/answer.py
+      - src/autodrive_p3/atomic.py
+      - src/autodrive_p3/boxes.py
+      - src/autodrive_p3/config.py
       - src/autodrive_p3/data/prompts.py
+      - src/autodrive_p3/data/sources.py
+      - src/autodrive_p3/data/store.py
+      - src/autodrive_p3/frames.py
+      - src/autodrive_p3/metrics
+      - src/autodrive_p3/policy
+      - src/autodrive_p3/rewards
+      - src/autodrive_p3/tracking.py
+      - src/autodrive_p3/training/grpo.py
+      - src/autodrive_p3/training/sft.py
+      - src/autodrive_p3/types.py
       - ${common.models_dir}/sft
       - ${common.data_dir}/p3/nuscenes/samples.parquet
+      - ${common.data_dir}/p3/nuscenes/cot.parquet
     params:
       - common.seed
       - rewards

@@ -11,13 +11,24 @@ stages:
       cmd: python -m stages.grpo ${item}
       deps:
         - stages/grpo.py
-        - src/autodrive_p3/training/grpo.py
-        - src/autodrive_p3/rewards
-        - src/autodrive_p3/policy
         - src/autodrive_p3/answer.py
+        - src/autodrive_p3/atomic.py
+        - src/autodrive_p3/boxes.py
+        - src/autodrive_p3/config.py
         - src/autodrive_p3/data/prompts.py
+        - src/autodrive_p3/data/sources.py
+        - src/autodrive_p3/data/store.py
+        - src/autodrive_p3/frames.py
+        - src/autodrive_p3/metrics
+        - src/autodrive_p3/policy
+        - src/autodrive_p3/rewards
+        - src/autodrive_p3/tracking.py
+        - src/autodrive_p3/training/grpo.py
+        - src/autodrive_p3/training/sft.py
+        - src/autodrive_p3/types.py
         - ${common.models_dir}/sft
         - ${common.data_dir}/p3/nuscenes/samples.parquet
+        - ${common.data_dir}/p3/nuscenes/cot.parquet
       params:
         - common.seed
         - rewards
