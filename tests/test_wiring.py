@@ -16,9 +16,17 @@ from autodrive_p3.config import Params, load_params
 ROOT = Path(__file__).resolve().parents[1]
 
 
+DVC_FILES = ("dvc.yaml", "ablations/dvc.yaml")
+
+
 def _dvc_stages() -> dict:
-    path = ROOT / "dvc.yaml"
-    return (yaml.safe_load(path.read_text()) or {}).get("stages", {}) if path.exists() else {}
+    """Every stage of both dvc.yaml files (a missing or stage-less file fails here instead of passing vacuously)."""
+    out = {}
+    for name in DVC_FILES:
+        stages = yaml.safe_load((ROOT / name).read_text())["stages"]
+        assert stages, f"{name} defines no stages"
+        out.update({f"{name}:{k}": v for k, v in stages.items()})
+    return out
 
 
 def _expand(stage: dict) -> list[dict]:
@@ -48,8 +56,9 @@ def test_params_keys_named_in_dvc_yaml_exist():
 
 def test_interpolations_in_dvc_yaml_resolve():
     params = _flat_keys(yaml.safe_load((ROOT / "params.yaml").read_text()))
-    text = (ROOT / "dvc.yaml").read_text() if (ROOT / "dvc.yaml").exists() else ""
-    for ref in re.findall(r"\$\{([^}]+)\}", text):
+    refs = [r for name in DVC_FILES for r in re.findall(r"\$\{([^}]+)\}", (ROOT / name).read_text())]
+    assert refs, "dvc.yaml interpolates no params (paths live in params.yaml)"
+    for ref in refs:
         if ref.startswith("item"):
             continue
         assert ref.strip() in params, f"dvc.yaml interpolates ${{{ref}}} which params.yaml does not define"
@@ -87,5 +96,7 @@ def test_library_never_imports_stages_or_flows(package):
 
 
 def test_stage_modules_are_short():
-    for path in (ROOT / "stages").glob("*.py"):
+    paths = sorted((ROOT / "stages").glob("*.py"))
+    assert len(paths) > 1, "no stage modules found"
+    for path in paths:
         assert len(path.read_text().splitlines()) <= 250, f"{path} is long; move logic into the library"

@@ -6,13 +6,9 @@ import dataclasses
 import json
 
 import pyarrow.parquet as pq
-import pytest
 
-pytest.importorskip("autodrive_p3.metrics.open_loop")  # lands with P3-05
-pytest.importorskip("autodrive_p3.metrics.pdms")  # lands with P3-08
-
-from stages import base_model, evaluate  # noqa: E402
-from tests.factories import tmp_params, write_eval_fixture, write_fixture  # noqa: E402
+from stages import base_model, evaluate
+from tests.factories import tmp_params, write_eval_fixture, write_fixture
 
 
 def test_evaluate_stage(tmp_path, monkeypatch):

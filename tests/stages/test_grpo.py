@@ -60,5 +60,11 @@ def test_no_kl_variant_runs_without_a_reference(workdir):
 
     root, params = workdir
     m = main(params, "no_kl")
-    assert m["reference_model"] == 0.0 and m["collapse_step"] >= -1
-    assert (root / "reports/grpo/no_kl/metrics.json").is_file()
+    assert m["reference_model"] == 0.0
+    # collapse_step is the first flagged training step when the run collapsed, else -1
+    if m["collapsed"] == 1.0:
+        assert 1 <= m["collapse_step"] <= m["steps"]
+    else:
+        assert m["collapsed"] == 0.0 and m["collapse_step"] == -1.0
+    written = json.loads((root / "reports/grpo/no_kl/metrics.json").read_text())
+    assert (written["collapsed"], written["collapse_step"]) == (m["collapsed"], m["collapse_step"])

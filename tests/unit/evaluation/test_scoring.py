@@ -9,20 +9,17 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-pytest.importorskip("autodrive_p3.metrics.open_loop")  # lands with P3-05
-pytest.importorskip("autodrive_p3.metrics.pdms")  # lands with P3-08
-
-from autodrive_p3.answer import target_text  # noqa: E402
-from autodrive_p3.evaluation.baselines import BaselinePolicy, constant_velocity  # noqa: E402
-from autodrive_p3.evaluation.scoring import (  # noqa: E402
+from autodrive_p3.answer import target_text
+from autodrive_p3.evaluation.baselines import BaselinePolicy, constant_velocity
+from autodrive_p3.evaluation.scoring import (
     load_occupancy,
     navsim_metrics,
     nuscenes_metrics,
     score_answers,
     summary,
 )
-from autodrive_p3.policy.generate import Generation  # noqa: E402
-from tests.factories import make_sample, straight_case, write_occupancy  # noqa: E402
+from autodrive_p3.policy.generate import Generation
+from tests.factories import make_sample, straight_case, write_occupancy
 
 
 def scripted(samples, texts):
