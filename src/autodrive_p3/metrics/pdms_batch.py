@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import math
-import multiprocessing as mp
 from pathlib import Path
 
 import numpy as np
@@ -21,8 +20,7 @@ from tqdm import tqdm
 
 from autodrive_p3.metrics import pdms
 from autodrive_p3.metrics.metric_case import read_cases, read_cases_folder
-
-_WORKER_CASES: dict[str, dict] = {}
+from autodrive_p3.metrics.pdms_pool import PdmsPool
 
 
 def read_trajectories(path: str | Path) -> list[dict]:
@@ -46,17 +44,17 @@ def read_trajectories(path: str | Path) -> list[dict]:
     return out
 
 
-def _load_cases(cases_path: str) -> None:
-    _WORKER_CASES.clear()
+def load_cases(cases_path: str | Path) -> dict[str, dict]:
+    """``token -> case`` from a metric-case JSONL file or a folder of them, every case validated."""
     if Path(cases_path).is_dir():
-        _WORKER_CASES.update(read_cases_folder(cases_path))
-    else:
-        _WORKER_CASES.update({c["token"]: c for c in read_cases(cases_path)})
+        return read_cases_folder(cases_path)
+    return {c["token"]: c for c in read_cases(cases_path)}
 
 
-def _score_group(task: tuple[str, list[int], list, str, bool]) -> tuple[list[int], list[dict], np.ndarray]:
-    token, lines, poses, version, hpf = task
-    rows, states = pdms.score_batch(_WORKER_CASES[token], np.asarray(poses, dtype=np.float64), version, hpf)
+def _score_group(_context: dict, task: tuple[dict, list[int], list, str, bool]) -> tuple[list[int], list, np.ndarray]:
+    # a task carries its own case: each case is sent to one worker, once
+    case, lines, poses, version, hpf = task
+    rows, states = pdms.score_batch(case, np.asarray(poses, dtype=np.float64), version, hpf)
     return lines, rows, states
 
 
@@ -92,8 +90,7 @@ def score_trajectories(
     """
     if extended_comfort and version != "v2":
         raise ValueError("extended comfort exists in navsim v2 only (use version v2)")
-    _load_cases(str(cases_path))  # validates every case up front; forked workers inherit them
-    cases = dict(_WORKER_CASES)
+    cases = load_cases(cases_path)  # validates every case up front
     groups: dict[str, list[int]] = {}
     for i, rec in enumerate(trajectories):
         if rec["token"] not in cases:
@@ -102,16 +99,14 @@ def score_trajectories(
     if extended_comfort and any(len(v) > 1 for v in groups.values()):
         raise ValueError("extended comfort needs exactly one trajectory per token")
     tasks = [
-        (tok, idx, [trajectories[i]["poses"] for i in idx], version, human_penalty_filter)
+        (cases[tok], idx, [trajectories[i]["poses"] for i in idx], version, human_penalty_filter)
         for tok, idx in groups.items()
     ]
     rows: list[dict | None] = [None] * len(trajectories)
     states: dict[str, np.ndarray] = {}
-    # fork (before the progress bar's thread starts): workers inherit the parsed cases, nothing is re-read
-    pool = mp.get_context("fork").Pool(workers) if workers > 1 else None
+    pool = PdmsPool(workers) if workers > 1 else None
     try:
-        chunk = max(1, len(tasks) // (8 * workers))
-        results = pool.imap_unordered(_score_group, tasks, chunksize=chunk) if pool else map(_score_group, tasks)
+        results = pool.map(_score_group, tasks) if pool else (_score_group({}, t) for t in tasks)
         with tqdm(total=len(trajectories), disable=not progress, desc=f"PDMS {version}", unit="traj") as bar:
             for lines, scored, st in results:
                 for j, (i, row) in enumerate(zip(lines, scored, strict=True)):
@@ -122,7 +117,7 @@ def score_trajectories(
                 bar.update(len(lines))
     finally:
         if pool is not None:
-            pool.terminate()
+            pool.close()
     if extended_comfort:
         pdms.add_extended_comfort(rows, states, pdms.previous_frames(cases.values()))
     return rows  # type: ignore[return-value]

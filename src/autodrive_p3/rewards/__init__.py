@@ -46,11 +46,13 @@ def build_rewards(
     cfg: RewardsConfig,
     pdms_cases: Mapping[str, dict] | None = None,
     pdms_scorer: Callable[..., Mapping[str, float]] | None = None,
+    pdms_processes: int = 1,
 ) -> tuple[list[Callable[..., list]], list[float]]:
     """Reward callables and their weights (TRL ``reward_funcs`` / ``reward_weights``), in REWARDS order.
 
     The PDMS term is included when ``pdms_cases`` is given (NAVSIM training); ``pdms_scorer`` defaults to
-    ``autodrive_p3.metrics.pdms.score``.
+    ``autodrive_p3.metrics.pdms.score``; ``pdms_processes > 1`` scores its trajectories in that many spawned
+    workers (``metrics.pdms_pool``).
     """
     gate = cfg.format_gate
     funcs: list[Callable[..., list]] = [
@@ -62,7 +64,7 @@ def build_rewards(
     w = cfg.weights
     weights = [w.format, w.perception, w.prediction, w.planning]
     if pdms_cases is not None:
-        funcs.append(PdmsReward(pdms_cases, pdms_scorer, cfg.pdms_version, format_gate=gate))
+        funcs.append(PdmsReward(pdms_cases, pdms_scorer, cfg.pdms_version, format_gate=gate, processes=pdms_processes))
         weights.append(w.pdms)
     return funcs, weights
 

@@ -28,8 +28,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +35,7 @@ import numpy as np
 
 from autodrive_p3.answer import parse
 from autodrive_p3.frames import answer_to_navsim
+from autodrive_p3.metrics.pdms_pool import PdmsPool
 from autodrive_p3.metrics.scores import (
     DEFAULT_IOU_THRESHOLD,
     DEFAULT_L2_MAX,
@@ -212,9 +211,9 @@ class PdmsReward:
     Non-NAVSIM samples get None (TRL: not applicable, left out of the weighted sum); a NAVSIM sample whose
     planning answer does not parse gets 0.0.
 
-    ``processes > 1`` scores the trajectories of a call in a persistent pool of that many worker processes
-    (started with "spawn", safe beside CUDA and threads; the cases and the scorer are sent once per worker, so
-    the scorer must be a module-level function). The pool is not pickled and ends with :meth:`close`.
+    ``processes > 1`` scores the trajectories of a call in a persistent ``metrics.pdms_pool.PdmsPool`` of that many
+    worker processes (spawned, safe beside CUDA and threads; the cases and the scorer are sent once
+    per worker, so the scorer must be a module-level function). The pool is not pickled and ends with :meth:`close`.
     """
 
     def __init__(
@@ -236,7 +235,7 @@ class PdmsReward:
         self.human_penalty_filter = human_penalty_filter
         self.format_gate = format_gate
         self.processes = processes
-        self._pool: ProcessPoolExecutor | None = None
+        self._pool: PdmsPool | None = None
         self.__name__ = "pdms"
 
     def __call__(self, completions: Sequence[Any], **kwargs: Any) -> list[float | None]:
@@ -260,14 +259,8 @@ class PdmsReward:
         args = (self.version, self.human_penalty_filter)
         if self.processes > 1 and len(jobs) > 1:
             if self._pool is None:
-                self._pool = ProcessPoolExecutor(
-                    self.processes, mp_context=get_context("spawn"), initializer=_pdms_worker_init,
-                    initargs=(self.cases, self.scorer),
-                )  # fmt: skip
-            chunk = max(1, len(jobs) // (4 * self.processes))
-            scores = self._pool.map(
-                _pdms_worker_score, [(ref, poses, *args) for _, ref, poses in jobs], chunksize=chunk
-            )
+                self._pool = PdmsPool(self.processes, cases=self.cases, scorer=self.scorer)
+            scores = self._pool.map(_pdms_worker_score, [(ref, poses, *args) for _, ref, poses in jobs])
         else:
             scorer = self.scorer or _default_scorer
             scores = (_pdms_one(scorer, self.cases[ref], poses, *args) for _, ref, poses in jobs)
@@ -278,7 +271,7 @@ class PdmsReward:
     def close(self) -> None:
         """Stop the worker processes (if any)."""
         if self._pool is not None:
-            self._pool.shutdown()
+            self._pool.close()
             self._pool = None
 
     def __getstate__(self) -> dict[str, Any]:
@@ -293,17 +286,10 @@ def _pdms_one(scorer: Callable[..., Mapping[str, float]], case: dict, poses: np.
     return float(scorer(case, poses, version=version, human_penalty_filter=hpf)["score"])
 
 
-_WORKER: dict[str, Any] = {}
-
-
-def _pdms_worker_init(cases: Mapping[str, dict], scorer: Callable[..., Mapping[str, float]] | None) -> None:
-    _WORKER["cases"] = cases
-    _WORKER["scorer"] = scorer or _default_scorer
-
-
-def _pdms_worker_score(job: tuple[str, np.ndarray, str, bool]) -> float:
+def _pdms_worker_score(context: dict[str, Any], job: tuple[str, np.ndarray, str, bool]) -> float:
+    # context = the PdmsPool's: the cases and the scorer, sent once per worker
     ref, poses, version, hpf = job
-    return _pdms_one(_WORKER["scorer"], _WORKER["cases"][ref], poses, version, hpf)
+    return _pdms_one(context["scorer"] or _default_scorer, context["cases"][ref], poses, version, hpf)
 
 
 class TotalReward:

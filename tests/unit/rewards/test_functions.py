@@ -250,3 +250,8 @@ def test_pdms_reward_in_worker_processes():
         assert pickle.loads(pickle.dumps(pooled))._pool is None  # the pool never travels
     finally:
         pooled.close()
+
+
+def test_build_rewards_passes_the_pdms_processes():
+    funcs, _ = build_rewards(_cfg(), pdms_cases={"c1": {"token": "c1"}}, pdms_processes=3)
+    assert funcs[-1].__name__ == "pdms" and funcs[-1].processes == 3
