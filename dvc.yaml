@@ -146,6 +146,7 @@ stages:
       - src/autodrive_p3/evaluation
       - src/autodrive_p3/frames.py
       - src/autodrive_p3/metrics
+      - src/autodrive_p3/openai_client.py
       - src/autodrive_p3/policy
       - src/autodrive_p3/rewards
       - src/autodrive_p3/tracking.py
@@ -173,6 +174,7 @@ stages:
       - src/autodrive_p3/config.py
       - src/autodrive_p3/data/cot
       - src/autodrive_p3/data/store.py
+      - src/autodrive_p3/openai_client.py
       - src/autodrive_p3/tracking.py
       - src/autodrive_p3/types.py
       - ${common.data_dir}/p3/nuscenes/samples.parquet

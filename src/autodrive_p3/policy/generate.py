@@ -6,6 +6,8 @@
   ``data:video/jpeg;base64,<frame 1>,<frame 2>,...`` (vLLM's JPEG-sequence video format; the stored JPEG bytes are
   sent as they are) and ``media_io_kwargs.video = {fps: 2, num_frames: -1}`` so the server keeps every frame and
   stamps them at 2 fps (its JPEG-sequence default is 1 fps). min = max pixels go as ``mm_processor_kwargs``.
+  Requests go through :class:`autodrive_p3.openai_client.ChatClient` (the one retry policy, shared with the CoT
+  teacher); a failure after the retries raises :class:`GenerationError`.
 
 Both use the same prompt text (:mod:`autodrive_p3.data.prompts`) and the same sampling parameters; greedy
 (temperature 0) by default for evaluation. Latency per sample is wall time (hf: the batch's time divided by its
@@ -34,6 +36,7 @@ from PIL import Image
 from autodrive_p3.answer import Mode
 from autodrive_p3.config import GenerationConfig
 from autodrive_p3.data.prompts import FPS, encode_clips, frame_pixels, load_frames, prompt_text
+from autodrive_p3.openai_client import ChatClient, ChatError
 from autodrive_p3.types import Sample
 
 
@@ -126,8 +129,10 @@ class OpenAIBackend:
     name = "openai"
     perceives = True
 
-    def __init__(self, cfg: GenerationConfig, root: str | Path = ".", retries: int = 2) -> None:
-        self.cfg, self.root, self.retries = cfg, Path(root), retries
+    def __init__(
+        self, cfg: GenerationConfig, root: str | Path = ".", retries: int = 2, backoff_s: float = 0.5
+    ) -> None:
+        self.cfg, self.root, self.retries, self.backoff_s = cfg, Path(root), retries, backoff_s
         self.url = cfg.base_url.rstrip("/") + "/chat/completions"
 
     def request_body(self, sample: Sample, mode: Mode) -> dict:
@@ -150,36 +155,19 @@ class OpenAIBackend:
             "mm_processor_kwargs": {"min_pixels": px, "max_pixels": px},
         }
 
-    def _one(self, client, sample: Sample, mode: Mode) -> Generation:
-        import httpx
-
-        body = self.request_body(sample, mode)
-        error = ""
-        for attempt in range(self.retries + 1):
-            t0 = time.perf_counter()
-            try:
-                r = client.post(self.url, json=body)
-            except httpx.HTTPError as e:
-                error = f"{type(e).__name__}: {e}"
-            else:
-                if r.status_code == 200:
-                    data = r.json()
-                    text = data["choices"][0]["message"].get("content") or ""
-                    tokens = int((data.get("usage") or {}).get("completion_tokens", 0))
-                    return Generation(sample.sample_id, text, time.perf_counter() - t0, tokens)
-                error = f"HTTP {r.status_code}: {r.text[:200]}"
-                if r.status_code < 500:
-                    break  # a client error does not go away on retry
-            time.sleep(0.5 * 2**attempt)
-        raise GenerationError(f"{self.url}: sample {sample.sample_id}: {error}")
+    def _one(self, client: ChatClient, sample: Sample, mode: Mode) -> Generation:
+        try:
+            r = client.chat(self.request_body(sample, mode))
+        except ChatError as e:
+            raise GenerationError(f"{self.url}: sample {sample.sample_id}: {e}") from None
+        return Generation(sample.sample_id, r.text or "", r.latency_s, r.completion_tokens)
 
     def generate(self, samples: list[Sample], mode: Mode) -> list[Generation]:
-        import httpx
-
-        headers = {"Authorization": f"Bearer {os.environ.get('OPENAI_API_KEY', 'EMPTY')}"}
-        limits = httpx.Limits(max_connections=self.cfg.concurrency)
+        key = os.environ.get("OPENAI_API_KEY", "EMPTY")
         with (
-            httpx.Client(timeout=self.cfg.timeout_s, headers=headers, limits=limits) as client,
+            ChatClient(
+                self.cfg.base_url, key, self.cfg.timeout_s, self.retries, self.backoff_s, self.cfg.concurrency
+            ) as client,
             ThreadPoolExecutor(max_workers=self.cfg.concurrency) as pool,
         ):
             return list(pool.map(lambda s: self._one(client, s, mode), samples))

@@ -1,8 +1,9 @@
 """The ``openai`` teacher: chat completions against any OpenAI-compatible endpoint (e.g. ``vllm serve``).
 
 * The paper's prompts (:mod:`.prompts`), the final frame as a base64 ``data:`` URL, one user message per stage.
-* Bounded concurrency (a thread pool over one ``httpx.Client``), retries with exponential backoff on 429, 5xx,
-  timeouts and connection errors (other 4xx fail at once), a progress bar.
+* Bounded concurrency (a thread pool over one :class:`autodrive_p3.openai_client.ChatClient`), the client's one
+  retry policy (exponential backoff on 408/409/425/429, 5xx, timeouts and connection errors; other 4xx fail at
+  once), a progress bar.
 * A per-request cache on disk keyed by the inputs (model, stage, prompt text, image SHA-256, sampling params,
   attempt): a rerun only asks for what is missing, so an interrupted stage resumes. Only successful responses are
   cached; writes are atomic.
@@ -19,22 +20,19 @@ import json
 import mimetypes
 import os
 import threading
-import time
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
-import httpx
 from tqdm import tqdm
 
 from autodrive_p3.atomic import write_text
 from autodrive_p3.config import CotOpenAIConfig
 from autodrive_p3.data.cot.prompts import perception_prompt, prediction_planning_prompt
 from autodrive_p3.data.cot.teacher import Perceived, StageOutput
+from autodrive_p3.openai_client import ChatClient, ChatError
 from autodrive_p3.types import Sample
-
-RETRY_STATUS = {408, 409, 425, 429}  # plus every 5xx
 
 
 class OpenAITeacher:
@@ -81,14 +79,16 @@ class OpenAITeacher:
     def _run(self, jobs: list[tuple[Sample, str, str]], attempt: int) -> list[StageOutput]:
         if not jobs:
             return []
-        headers = {"Authorization": f"Bearer {self._api_key}"} if self._api_key else {}
-        client = httpx.Client(base_url=self.cfg.base_url, headers=headers, timeout=self.cfg.timeout_s)
+        cfg = self.cfg
+        client = ChatClient(
+            cfg.base_url, self._api_key, cfg.timeout_s, cfg.max_retries, cfg.backoff_s, cfg.concurrency
+        )
         with client, ThreadPoolExecutor(max_workers=self.cfg.concurrency) as pool:
             futures = [pool.submit(self._one, client, s, stage, prompt, attempt) for s, stage, prompt in jobs]
             desc = f"cot/{jobs[0][1]} (attempt {attempt})"
             return [f.result() for f in tqdm(futures, desc=desc, disable=not self.progress, leave=False)]
 
-    def _one(self, client: httpx.Client, sample: Sample, stage: str, prompt: str, attempt: int) -> StageOutput:
+    def _one(self, client: ChatClient, sample: Sample, stage: str, prompt: str, attempt: int) -> StageOutput:
         image = self.image_root / sample.frames[-1]  # the final frame, as in the paper's prompts
         try:
             data = image.read_bytes()
@@ -113,46 +113,26 @@ class OpenAITeacher:
             "temperature": self.cfg.temperature,
             "max_tokens": self.cfg.max_tokens,
         }
-        error = "unknown"
-        for retry in range(self.cfg.max_retries + 1):
-            if retry:
-                with self._lock:
-                    self.stats["retries"] += 1
-                time.sleep(min(self.cfg.backoff_s * 2 ** (retry - 1), 60.0))
-            t0 = time.perf_counter()
-            try:
-                resp = client.post("/chat/completions", json=body)
-            except httpx.TimeoutException:
-                error = "timeout"
-                continue
-            except httpx.TransportError as e:
-                error = f"connection:{type(e).__name__}"
-                continue
-            latency = time.perf_counter() - t0
-            with self._lock:
-                self.stats["requests"] += 1
-                self.stats["latency_s"] += latency
-            if resp.status_code in RETRY_STATUS or resp.status_code >= 500:
-                error = f"http_{resp.status_code}"
-                continue
-            if resp.status_code != 200:
-                return self._failed(f"http_{resp.status_code}")
-            try:
-                payload = resp.json()
-                text = payload["choices"][0]["message"]["content"]
-                usage = payload.get("usage") or {}
-            except (ValueError, KeyError, IndexError, TypeError):
-                return self._failed("bad_response")
-            if not isinstance(text, str):
-                return self._failed("bad_response")
-            out = StageOutput(text, None, int(usage.get("prompt_tokens", 0)), int(usage.get("completion_tokens", 0)),
-                              latency)  # fmt: skip
-            with self._lock:
-                self.stats["prompt_tokens"] += out.prompt_tokens
-                self.stats["completion_tokens"] += out.completion_tokens
-            self._cache_put(key, out)
-            return out
-        return self._failed(error)
+        try:
+            r = client.chat(body)
+        except ChatError as e:
+            self._count(e.requests, e.retries, e.latency_total_s)
+            return self._failed(e.reason)
+        self._count(r.requests, r.retries, r.latency_total_s)
+        if r.text is None:
+            return self._failed("bad_response")
+        out = StageOutput(r.text, None, r.prompt_tokens, r.completion_tokens, r.latency_s)
+        with self._lock:
+            self.stats["prompt_tokens"] += out.prompt_tokens
+            self.stats["completion_tokens"] += out.completion_tokens
+        self._cache_put(key, out)
+        return out
+
+    def _count(self, requests: int, retries: int, latency_s: float) -> None:
+        with self._lock:
+            self.stats["requests"] += requests
+            self.stats["retries"] += retries
+            self.stats["latency_s"] += latency_s
 
     def _failed(self, error: str) -> StageOutput:
         with self._lock:
