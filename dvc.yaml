@@ -3,6 +3,7 @@ stages:
     cmd: python -m stages.world
     deps:
       - stages/world.py
+      - src/autodrive_p3/boxes.py
       - src/autodrive_p3/config.py
       - src/autodrive_p3/frames.py
       - src/autodrive_p3/tracking.py

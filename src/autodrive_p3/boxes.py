@@ -1,9 +1,15 @@
-"""Box geometry shared by the data checks, the scores and the rewards: 2D IoU and one-to-one matching.
+"""Box geometry shared across layers: 2D IoU and one-to-one matching, and the corners of an oriented box.
 
 Bottom layer (beside :mod:`autodrive_p3.types`): the CoT verification (``data.cot.verify``) and the detection
-scores (``metrics.scores``) match boxes with the same assignment, so neither imports the other.
+scores (``metrics.scores``) match boxes with the same assignment, so neither imports the other; the collision
+rasteriser (``metrics.occupancy``), the PDM geometry (``metrics.navsim_geometry``) and the world's camera
+(``world.camera``) take a box's footprint from :func:`box_corners`.
 
-Boxes are axis-aligned ``[x1, y1, x2, y2]`` in continuous pixel coordinates of the model-input frame.
+2D boxes are axis-aligned ``[x1, y1, x2, y2]`` in continuous pixel coordinates of the model-input frame.
+
+Example:
+    >>> box_corners(0.0, 0.0, 0.0, 4.0, 2.0).tolist()   # heading +x: front-left, front-right, rear-right, rear-left
+    [[2.0, 1.0], [2.0, -1.0], [-2.0, -1.0], [-2.0, 1.0]]
 """
 
 from __future__ import annotations
@@ -17,6 +23,20 @@ from scipy.optimize import linear_sum_assignment
 Box = Sequence[float]
 
 DEFAULT_IOU_THRESHOLD = 0.5  # the authors' release and the usual detection convention
+
+# Footprint corner order: front-left, front-right, rear-right, rear-left (a closed ring, clockwise seen from above
+# for a CCW yaw frame). Signs along the heading (lon) and to its left (lat).
+_LON = np.array([1.0, 1.0, -1.0, -1.0])
+_LAT = np.array([1.0, -1.0, -1.0, 1.0])
+
+
+def box_corners(x, y, yaw, length, width) -> np.ndarray:
+    """float64 (..., 4, 2) footprint corners of oriented boxes (centre x, y; ``yaw`` CCW from +x, rad; ``length``
+    along the heading, ``width`` across it, same unit as x, y); arguments broadcast. Order: FL, FR, RR, RL."""
+    x, y, yaw, length, width = (np.asarray(v, dtype=np.float64) for v in (x, y, yaw, length, width))
+    c, s = np.cos(yaw)[..., None], np.sin(yaw)[..., None]
+    hl, hw = (length / 2)[..., None] * _LON, (width / 2)[..., None] * _LAT
+    return np.stack([x[..., None] + hl * c - hw * s, y[..., None] + hl * s + hw * c], axis=-1)
 
 
 def iou_matrix(pred: Sequence[Box], gt: Sequence[Box]) -> np.ndarray:

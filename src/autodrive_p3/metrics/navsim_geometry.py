@@ -14,6 +14,7 @@ import numpy as np
 import shapely
 from shapely import STRtree
 
+from autodrive_p3 import boxes
 from autodrive_p3.metrics import navsim_sim as sim
 
 AGENT_TYPES = ("VEHICLE", "PEDESTRIAN", "BICYCLE")  # nuPlan AGENT_TYPES (+ EGO): collisions with these score 0
@@ -28,11 +29,9 @@ _LAT = np.array([sim.HALF_WIDTH, sim.HALF_WIDTH, -sim.HALF_WIDTH, -sim.HALF_WIDT
 
 
 def box_corners(x, y, heading, length, width) -> np.ndarray:
-    """(..., 4, 2) corners FL, RL, RR, FR of boxes centred at (x, y)."""
-    c, s = np.cos(heading)[..., None], np.sin(heading)[..., None]
-    lon = np.array([0.5, -0.5, -0.5, 0.5]) * np.asarray(length)[..., None]
-    lat = np.array([0.5, 0.5, -0.5, -0.5]) * np.asarray(width)[..., None]
-    return np.stack([np.asarray(x)[..., None] + lon * c - lat * s, np.asarray(y)[..., None] + lon * s + lat * c], -1)
+    """(..., 4, 2) corners FL, RL, RR, FR of boxes centred at (x, y) (:func:`autodrive_p3.boxes.box_corners`, in
+    the ring order navsim's shapely polygons are built in)."""
+    return boxes.box_corners(x, y, heading, length, width)[..., [0, 3, 2, 1], :]
 
 
 @dataclass

@@ -36,6 +36,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from autodrive_p3.boxes import box_corners
 from autodrive_p3.metrics.open_loop import CONVENTIONS, DX, GRID, N_STEPS, Convention
 
 # mmdet3d NuScenesDataset.NameMapping keys that map to a detection class, minus the non-vehicles.
@@ -67,18 +68,6 @@ def keeps(category: str, seen: bool, convention: Convention) -> bool:
     if convention == "stp3":
         return seen and ("vehicle" in category or "human" in category)
     raise ValueError(f"convention: expected one of {CONVENTIONS}, got {convention!r}")
-
-
-def box_corners(x, y, yaw, length, width) -> np.ndarray:
-    """float (..., 4, 2) bottom corners (x right, y forward) of boxes; arguments broadcast."""
-    x, y, yaw, length, width = (np.asarray(v, dtype=np.float64) for v in (x, y, yaw, length, width))
-    c, s = np.cos(yaw), np.sin(yaw)
-    lon = np.array([1.0, 1.0, -1.0, -1.0])  # front-left, front-right, rear-right, rear-left
-    lat = np.array([1.0, -1.0, -1.0, 1.0])
-    hl, hw = (length / 2)[..., None] * lon, (width / 2)[..., None] * lat
-    cx = x[..., None] + hl * c[..., None] - hw * s[..., None]
-    cy = y[..., None] + hl * s[..., None] + hw * c[..., None]
-    return np.stack([cx, cy], axis=-1)
 
 
 def corner_cells(corners: np.ndarray, convention: Convention) -> np.ndarray:

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from autodrive_p3.boxes import box_corners as footprint
 from autodrive_p3.frames import quaternion_matrix
 
 # Camera axes (x right, y down, z forward) expressed in the ego frame for a camera looking straight ahead.
@@ -120,12 +121,11 @@ def world_to_ego(pts: np.ndarray, ego: np.ndarray) -> np.ndarray:
 
 
 def box_corners(x: float, y: float, z: float, yaw: float, length: float, width: float, height: float) -> np.ndarray:
-    """float[8, 3] corners of a box with centre (x, y, z); bottom four first."""
-    c, s = math.cos(yaw), math.sin(yaw)
-    dx = np.array([1, 1, -1, -1, 1, 1, -1, -1]) * length / 2
-    dy = np.array([1, -1, -1, 1, 1, -1, -1, 1]) * width / 2
+    """float[8, 3] corners of a box with centre (x, y, z); bottom four first, each four in the footprint order of
+    :func:`autodrive_p3.boxes.box_corners` (front-left, front-right, rear-right, rear-left)."""
+    xy = np.tile(footprint(x, y, yaw, length, width), (2, 1))
     dz = np.array([-1, -1, -1, -1, 1, 1, 1, 1]) * height / 2
-    return np.stack([x + c * dx - s * dy, y + s * dx + c * dy, z + dz], axis=1)
+    return np.column_stack([xy, z + dz])
 
 
 def project_box(cam: Camera, ego: np.ndarray, box: tuple) -> tuple[float, float, float, float] | None:

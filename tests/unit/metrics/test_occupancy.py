@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
+from autodrive_p3.boxes import box_corners
 from autodrive_p3.metrics.occupancy import (
-    box_corners,
     keeps,
     rasterize,
     rasterize_frame,

@@ -1,0 +1,35 @@
+"""The one oriented-box footprint: corner order, rotation, broadcasting, and the orders its callers keep."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from autodrive_p3.boxes import box_corners
+from autodrive_p3.metrics.navsim_geometry import box_corners as navsim_corners
+from autodrive_p3.world.camera import box_corners as camera_corners
+
+
+def test_order_and_rotation():
+    # heading +y (yaw 90 deg): the front is at +y, the left side at -x
+    c = box_corners(1.0, 2.0, math.pi / 2, 4.0, 2.0)
+    assert np.allclose(c, [[0.0, 4.0], [2.0, 4.0], [2.0, 0.0], [0.0, 0.0]])
+
+
+def test_broadcasts_and_keeps_size():
+    rng = np.random.default_rng(0)
+    x, y, yaw = rng.uniform(-5, 5, (3, 7, 3))
+    c = box_corners(x, y, yaw, 4.0, 2.0)
+    assert c.shape == (7, 3, 4, 2)
+    assert np.allclose(np.linalg.norm(c[..., 0, :] - c[..., 1, :], axis=-1), 2.0)  # front edge = width
+    assert np.allclose(np.linalg.norm(c[..., 1, :] - c[..., 2, :], axis=-1), 4.0)  # side edge = length
+    assert np.allclose(c.mean(axis=-2), np.stack([x, y], -1))
+
+
+def test_callers_reorder_the_same_corners():
+    fp = box_corners(3.0, -1.0, 0.3, 4.5, 1.9)
+    assert np.array_equal(navsim_corners(3.0, -1.0, 0.3, 4.5, 1.9), fp[[0, 3, 2, 1]])  # FL, RL, RR, FR
+    cam = camera_corners(3.0, -1.0, 0.8, 0.3, 4.5, 1.9, 1.6)
+    assert np.array_equal(cam[:4, :2], fp) and np.array_equal(cam[4:, :2], fp)  # bottom four, then top four
+    assert cam[:4, 2].tolist() == [0.0] * 4 and np.allclose(cam[4:, 2], 1.6)
