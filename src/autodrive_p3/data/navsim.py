@@ -1,7 +1,7 @@
 """NAVSIM (OpenScene ``navsim_logs`` + ``sensor_blobs``, real or synthetic) -> P3 samples.
 
 Layout read: ``<root>/navsim_logs/<split>/<log>.pkl`` (a list of frame dicts at 2 Hz, keys as in
-``../shared/reference/metrics.md`` §2.8), ``<root>/sensor_blobs/<split>/<cams[..]['data_path']>``, and optionally
+``docs/metrics.md`` §2.8), ``<root>/sensor_blobs/<split>/<cams[..]['data_path']>``, and optionally
 ``<root>/metric_cases/<split>.jsonl`` (``p3-metric-case/1``, one per scene token).
 
 Log pickles are read with :class:`RestrictedUnpickler`: only plain builtins and numpy arrays/scalars/dtypes can be

@@ -1,6 +1,6 @@
 """NAVSIM comfort metrics on simulated ego states: v1.1 comfort, v2 history comfort (HC), v2 extended comfort (EC).
 
-Re-implemented from ../shared/reference/metrics.md §2.5 (navsim ``pdm_comfort_metrics.py`` on v1.1 and main).
+Re-implemented from docs/metrics.md §2.5 (navsim ``pdm_comfort_metrics.py`` on v1.1 and main).
 States are (B, T, 11) rows in ``navsim_sim`` layout at 0.1 s. Every signal is a Savitzky-Golay filter
 (``scipy.signal.savgol_filter``, mode 'interp') rounded to 8 decimals; bounds are strict.
 """

@@ -2,7 +2,7 @@
 
 ``CaseGeometry`` holds the map (one STRtree, polygon types, on-route lanes), the route centreline, the objects as
 flat arrays of per-step boxes (the observation), the red-light polygons, the initial ego state, the simulated PDM
-reference and past human states. Ego footprints and the map-area flags of ../shared/reference/metrics.md §2.4 are
+reference and past human states. Ego footprints and the map-area flags of docs/metrics.md §2.4 are
 computed for a whole batch of simulated proposals with vectorised shapely 2 calls.
 """
 

@@ -1,6 +1,6 @@
 """NAVSIM's ego simulation, re-implemented in batch numpy: poses -> 41 states -> LQR tracker + kinematic bicycle.
 
-Follows ../shared/reference/metrics.md §2.2 (navsim ``pdm_score.transform_trajectory``, ``PDMSimulator``,
+Follows docs/metrics.md §2.2 (navsim ``pdm_score.transform_trajectory``, ``PDMSimulator``,
 ``BatchLQRTracker``, ``BatchKinematicBicycleModel``), with the reference constants. State rows use navsim's
 ``StateIndex`` layout, all at the rear axle, global frame::
 

@@ -1,7 +1,7 @@
 """nuScenes open-loop planning metrics as reported: L2 (m) and collision rate (%) at 1 / 2 / 3 s and their average.
 
 The one nuScenes scorer behind both the evaluate stage and ``autodrive-p3 score nuscenes`` (both reach it through
-:func:`autodrive_p3.evaluation.scoring.nuscenes_metrics`). Its rules (docs/metrics.md, "nuScenes"):
+:func:`autodrive_p3.evaluation.scoring.nuscenes_metrics`). Its rules (docs/metrics.md §1.5):
 
 * every sample is scored, in both conventions, with the occupancy's ``valid`` mask: an invalid future step adds 0
   to L2 and never collides, and the sample still counts in the denominator;

@@ -5,7 +5,7 @@ Input is ``data/p3/nuscenes/occupancy.parquet`` (written by the data build): one
 (future boxes, t = 1..6, in the *current* LIDAR_TOP frame: centre x right / y forward in metres, yaw CCW from +x,
 length along the heading, width, full nuScenes category, ``seen``).
 
-Rasterisation (metrics.md §1.4): the 4 bottom corners of each box -> cell ``round((p + 50) / 0.5)`` (numpy's
+Rasterisation (docs/metrics.md §1.4): the 4 bottom corners of each box -> cell ``round((p + 50) / 0.5)`` (numpy's
 round, as the references) -> ``cv2.fillPoly`` with the point (col, row), one call per box.
 
 * **UniAD** (``convention="uniad"``): rows = forward (y), cols = right (x); the 7 vehicle detection classes of

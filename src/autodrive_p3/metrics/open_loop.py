@@ -1,9 +1,9 @@
 """nuScenes open-loop planning metrics: L2 and box collision, in the ST-P3 and UniAD conventions, vectorised.
 
-Re-implemented from the description in ``shared/reference/metrics.md`` §1 (no reference code copied):
+Re-implemented from the description in ``docs/metrics.md`` §1 (no reference code copied):
 
 * **Frame.** ``pred`` and ``gt`` are float (N, 6, 2) waypoints at 0.5 s in the current LIDAR_TOP frame (x right,
-  y forward, metres) = the answer frame; ``gt`` is the future LIDAR_TOP origins (metrics.md §1.1).
+  y forward, metres) = the answer frame; ``gt`` is the future LIDAR_TOP origins (docs/metrics.md §1.1).
 * **L2** per sample and step: ``sqrt(sum_xy((p - g)^2 * mask))`` (UniAD's masking: an invalid step contributes 0
   but the sample still counts), summed over samples and divided by N.
 * **Collision** (``obj_box_col``): an axis-aligned ego box (W 1.85 m, L 4.084 m, centre 0.5 m ahead of the
@@ -46,7 +46,7 @@ import numpy as np
 Convention = Literal["stp3", "uniad"]
 CONVENTIONS = ("stp3", "uniad")
 
-# Grid and ego box shared by ST-P3, UniAD and VAD (metrics.md §1.3).
+# Grid and ego box shared by ST-P3, UniAD and VAD (docs/metrics.md §1.3).
 DX = 0.5  # m per cell
 BX = -50.0 + DX / 2  # centre of cell 0, m
 GRID = 200  # cells per side: [-50, 50) m

@@ -1,6 +1,6 @@
 """NAVSIM PDM score: v1 PDMS (navsim v1.1, the leaderboard one) and v2 EPDMS (navsim main, one-stage navtest).
 
-Re-implemented from ../shared/reference/metrics.md §2 (facts read from navsim and nuplan-devkit; no code copied)::
+Re-implemented from docs/metrics.md §2 (facts read from navsim and nuplan-devkit; no code copied)::
 
     v1  score = NC * DAC * (5 EP + 5 TTC + 2 C) / 12                  (DDC reported, weight 0)
     v2  score = NC * DAC * DDC * TLC * (5 EP + 5 TTC + 2 LK + 2 HC [+ 2 EC]) / (14 [16])
