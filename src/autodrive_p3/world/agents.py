@@ -1,6 +1,6 @@
 """Traffic participants and their behaviour: lane following with IDM, stopping at lights and behind obstacles.
 
-Every actor moves along its own :class:`~autodrive_p3.world.roads.Path` (a lane route, a shoulder, a crosswalk).
+Every actor moves along its own :class:`~autodrive_p3.world.roads.Polyline` (a lane route, a shoulder, a crosswalk).
 Vehicles (the ego included) choose a longitudinal acceleration with the Intelligent Driver Model against the most
 restrictive of: the desired speed (speed limit, slowed for curvature), every actor ahead in their corridor (a
 leader moving along the path, or a crossing / oncoming actor predicted to enter the corridor within a few
@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from autodrive_p3.world.roads import Path
+from autodrive_p3.world.roads import Polyline
 
 # Class -> (length, width, height) means (m) and nuScenes category.
 DIMENSIONS = {
@@ -59,7 +59,7 @@ class Actor:
     length: float
     width: float
     height: float
-    path: Path
+    path: Polyline
     s: float
     v: float
     v0: float
@@ -100,7 +100,7 @@ def idm_accel(v: float, v0: float, gap: float, dv: float) -> float:
     return A_MAX * (free - (s_star / max(gap, 0.1)) ** 2)
 
 
-def curvature_speed(path: Path) -> np.ndarray:
+def curvature_speed(path: Polyline) -> np.ndarray:
     """float[N]: the highest speed at each path vertex that keeps lateral acceleration under ``A_LAT``."""
     k = np.abs(path.curvature(window=3.0))
     return np.sqrt(A_LAT / np.maximum(k, 1e-4))

@@ -12,7 +12,7 @@ import shutil
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
-from pathlib import Path as FsPath
+from pathlib import Path
 from typing import Any
 
 from autodrive_p3.config import WorldConfig, WorldSourceConfig
@@ -45,7 +45,7 @@ def split_counts(n: int, test_fraction: float) -> tuple[int, int]:
     return n - n_test, n_test
 
 
-def _replace_dir(tmp: FsPath, out: FsPath) -> None:
+def _replace_dir(tmp: Path, out: Path) -> None:
     old = out.with_name(out.name + ".old")
     if old.exists():
         shutil.rmtree(old)
@@ -68,13 +68,13 @@ def _nuscenes_job(tmp: str, cfg: WorldConfig, src: WorldSourceConfig, seed: int,
 
     scene = generate_scene(src, "nuscenes", seed, index, name)
     log = simulate(scene)
-    rec = write_scene(FsPath(tmp), scene, log, name, index, seed, src.width, src.height, cfg.supersample,
+    rec = write_scene(Path(tmp), scene, log, name, index, seed, src.width, src.height, cfg.supersample,
                       cfg.jpeg_quality)  # fmt: skip
     stats = scene_stats(log, [nuscenes_front(src.width, src.height)], "nuscenes")
     return rec, {"intention": scene.intention, "cause": scene.cause, "frames": len(rec["sample"]), "stats": stats}
 
 
-def build_nuscenes(cfg: WorldConfig, seed: int, out: FsPath) -> dict[str, float]:
+def build_nuscenes(cfg: WorldConfig, seed: int, out: Path) -> dict[str, float]:
     """Write the nuScenes dataroot ``out``; returns summary figures."""
     from autodrive_p3.world.nuscenes_writer import TABLES, scene_names, static_tables, write_tables
 
@@ -120,13 +120,13 @@ def _navsim_job(tmp: str, cfg: WorldConfig, src: WorldSourceConfig, seed: int, i
 
     scene = generate_scene(src, "navsim", seed, index, log_name_of(index))
     log = simulate(scene)
-    frames, cases = write_log(FsPath(tmp), scene, log, index, split, seed, src.width, src.height, cfg.supersample,
+    frames, cases = write_log(Path(tmp), scene, log, index, split, seed, src.width, src.height, cfg.supersample,
                               cfg.jpeg_quality)  # fmt: skip
     stats = scene_stats(log, list(navsim_rig(src.width, src.height).values()), "navsim")
     return split, cases, {"intention": scene.intention, "frames": len(frames), "stats": stats}
 
 
-def build_navsim(cfg: WorldConfig, seed: int, out: FsPath) -> dict[str, float]:
+def build_navsim(cfg: WorldConfig, seed: int, out: Path) -> dict[str, float]:
     """Write the NAVSIM root ``out`` (logs, camera blobs, metric cases); returns summary figures."""
     from autodrive_p3.world.navsim_writer import write_cases
 
@@ -151,7 +151,7 @@ def build_navsim(cfg: WorldConfig, seed: int, out: FsPath) -> dict[str, float]:
     }
 
 
-def build_world(cfg: WorldConfig, seed: int, out: FsPath) -> dict[str, float]:
+def build_world(cfg: WorldConfig, seed: int, out: Path) -> dict[str, float]:
     """Both datasets under ``out`` (``out/nuscenes``, ``out/navsim``); returns the summary figures."""
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()

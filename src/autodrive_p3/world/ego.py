@@ -22,7 +22,7 @@ import numpy as np
 
 from autodrive_p3.frames import wrap_angle
 from autodrive_p3.world.agents import PREDICT_S, Actor, WorldState, curvature_speed, plan_accel, step_actor
-from autodrive_p3.world.roads import Path
+from autodrive_p3.world.roads import Polyline
 from autodrive_p3.world.scenario import Scene
 from autodrive_p3.world.sim import DT, SimLog
 
@@ -38,7 +38,7 @@ def relative_poses(origin: np.ndarray, poses: np.ndarray) -> np.ndarray:
     return np.stack([c * dx + s * dy, -s * dx + c * dy, wrap_angle(poses[:, 2] - origin[2])], axis=1)
 
 
-def driving_command(route: Path, s: float, pose: np.ndarray) -> list[int]:
+def driving_command(route: Polyline, s: float, pose: np.ndarray) -> list[int]:
     """One-hot (left, forward, right, unknown): lateral offset of the route point 20 m ahead, +-2 m thresholds."""
     ahead = route.pose(float(min(s + COMMAND_LOOKAHEAD_M, route.length)))
     lateral = relative_poses(pose, ahead[None])[0, 1]

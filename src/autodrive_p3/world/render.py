@@ -23,7 +23,7 @@ import numpy as np
 from PIL import Image, ImageDraw
 
 from autodrive_p3.world.camera import Camera, world_to_ego
-from autodrive_p3.world.roads import LANE_WIDTH, SHOULDER_WIDTH, SIDEWALK_WIDTH, Path, RoadMap
+from autodrive_p3.world.roads import LANE_WIDTH, SHOULDER_WIDTH, SIDEWALK_WIDTH, Polyline, RoadMap
 
 NEAR = 0.3
 FAR = 160.0
@@ -122,7 +122,7 @@ def object_parts(o: Obj) -> list[tuple[float, float, float, float, float, float,
     raise ValueError(f"no look for class {o.cls!r}")
 
 
-def strip_quads(path: Path, left: float, right: float, step: float = 4.0, on: float = 0.0, off: float = 0.0):
+def strip_quads(path: Polyline, left: float, right: float, step: float = 4.0, on: float = 0.0, off: float = 0.0):
     """float[Q, 4, 2] quads covering ``path`` between lateral offsets; ``on``/``off`` > 0 makes dashes."""
     if on > 0:
         starts = np.arange(0.0, path.length - on, on + off)
@@ -176,7 +176,7 @@ def prepare_static(m: RoadMap, buildings: list[Obj]) -> StaticScene:
             ]
             layers.append((np.array(q), "junction"))
     for kind, line in m.markings:
-        path = Path.from_points(line)
+        path = Polyline.from_points(line)
         half = 0.2 if kind == "stop" else 0.08
         if kind == "dash":
             layers.append((strip_quads(path, half, -half, on=3.0, off=6.0), kind))

@@ -9,7 +9,7 @@ lights and left / straight / right lane connectors). 1-3 lanes per direction, on
 Ids follow nuPlan's map layers (LANE, LANE_CONNECTOR, ROADBLOCK, ROADBLOCK_CONNECTOR, INTERSECTION, CARPARK_AREA).
 
 Example:
-    >>> p = Path.from_points([[0, 0], [10, 0], [20, 0]])
+    >>> p = Polyline.from_points([[0, 0], [10, 0], [20, 0]])
     >>> p.length
     20.0
     >>> s, d = p.project(np.array([[5.0, 2.0]]))
@@ -31,7 +31,7 @@ SIDEWALK_WIDTH = 3.0
 
 
 @dataclass
-class Path:
+class Polyline:
     """A polyline float[N, 2] with arc length ``s`` float[N] and heading ``yaw`` float[N] (rad)."""
 
     xy: np.ndarray
@@ -39,7 +39,7 @@ class Path:
     yaw: np.ndarray
 
     @classmethod
-    def from_points(cls, pts) -> Path:
+    def from_points(cls, pts) -> Polyline:
         xy = np.asarray(pts, dtype=float)
         keep = np.r_[True, np.hypot(*np.diff(xy, axis=0).T) > 1e-6]
         xy = xy[keep]
@@ -118,13 +118,13 @@ class Path:
         d = np.sign(cross) * np.sqrt(d2[k, j])
         return s, d
 
-    def offset(self, d: float) -> Path:
+    def offset(self, d: float) -> Polyline:
         """The parallel path ``d`` metres to the left (negative: right)."""
         n = np.stack([-np.sin(self.yaw), np.cos(self.yaw)], axis=1)
-        return Path.from_points(self.xy + d * n)
+        return Polyline.from_points(self.xy + d * n)
 
-    def reversed(self) -> Path:
-        return Path.from_points(self.xy[::-1])
+    def reversed(self) -> Polyline:
+        return Polyline.from_points(self.xy[::-1])
 
     def curvature(self, window: float = 3.0) -> np.ndarray:
         """float[N] signed curvature (1/m, left +) at each vertex: the heading change there divided by the shorter
@@ -142,22 +142,24 @@ class Path:
         k[1:-1] = dyaw / np.minimum(np.minimum(seg[:-1], seg[1:]), window)
         return k
 
-    def transformed(self, pose: tuple[float, float, float]) -> Path:
+    def transformed(self, pose: tuple[float, float, float]) -> Polyline:
         c, s_ = math.cos(pose[2]), math.sin(pose[2])
         r = np.array([[c, -s_], [s_, c]])
-        return Path.from_points(self.xy @ r.T + np.array(pose[:2]))
+        return Polyline.from_points(self.xy @ r.T + np.array(pose[:2]))
 
     @staticmethod
-    def concat(paths: list[Path]) -> Path:
-        return Path.from_points(np.concatenate([p.xy for p in paths]))
+    def concat(paths: list[Polyline]) -> Polyline:
+        return Polyline.from_points(np.concatenate([p.xy for p in paths]))
 
 
-def strip_polygon(path: Path, left: float, right: float) -> np.ndarray:
+def strip_polygon(path: Polyline, left: float, right: float) -> np.ndarray:
     """float[M, 2] polygon between lateral offsets ``right`` < ``left`` of ``path`` (closed implicitly)."""
     return np.concatenate([path.offset(right).xy, path.offset(left).xy[::-1]])
 
 
-def curvature_path(start: tuple[float, float, float], segments: list[tuple[float, float]], step: float = 2.0) -> Path:
+def curvature_path(
+    start: tuple[float, float, float], segments: list[tuple[float, float]], step: float = 2.0
+) -> Polyline:
     """Integrate a piecewise-constant curvature profile ``[(length, kappa), ...]`` from pose ``start``."""
     x, y, yaw = start
     pts = [(x, y)]
@@ -169,10 +171,10 @@ def curvature_path(start: tuple[float, float, float], segments: list[tuple[float
             x, y = x + ds * math.cos(yaw_mid), y + ds * math.sin(yaw_mid)
             yaw += kappa * ds
             pts.append((x, y))
-    return Path.from_points(pts)
+    return Polyline.from_points(pts)
 
 
-def connector_path(p0, h0: float, p1, h1: float, step: float = 1.0) -> Path:
+def connector_path(p0, h0: float, p1, h1: float, step: float = 1.0) -> Polyline:
     """The lane connector shape from pose (p0, h0) to (p1, h1): a quintic Hermite curve with zero curvature at both
     ends, so a turn's curvature rises and falls smoothly (as on a clothoid) instead of jumping where the connector
     meets its lanes; a cubic Bezier's jump there made the NAVSIM LQR tracker overshoot a turn's exit."""
@@ -191,7 +193,7 @@ def connector_path(p0, h0: float, p1, h1: float, step: float = 1.0) -> Path:
         + (-4 * t3 + 7 * t4 - 3 * t5) * v1
         + (10 * t3 - 15 * t4 + 6 * t5) * p1
     )
-    return Path.from_points(pts)
+    return Polyline.from_points(pts)
 
 
 @dataclass
@@ -200,7 +202,7 @@ class Lane:
 
     id: str
     roadblock: str
-    path: Path
+    path: Polyline
     layer: str  # "LANE" | "LANE_CONNECTOR"
     width: float = LANE_WIDTH
     successors: list[str] = field(default_factory=list)
@@ -233,14 +235,14 @@ class RoadMap:
     areas: list[tuple[str, str, np.ndarray]]  # (id, layer INTERSECTION|CARPARK_AREA, polygon)
     lights: dict[str, TrafficLight]
     markings: list[tuple[str, np.ndarray]]  # (kind: dash|solid|yellow|stop, polyline float[N, 2])
-    shoulders: list[Path]  # parking shoulders (centre of the shoulder, driving direction)
+    shoulders: list[Polyline]  # parking shoulders (centre of the shoulder, driving direction)
     walkways: list[np.ndarray]  # sidewalk polygons (not drivable)
-    sidewalks: list[Path]  # sidewalk centre lines
+    sidewalks: list[Polyline]  # sidewalk centre lines
     speed_limit: float = 13.9
     half_size: float = 0.0  # intersection half size (0: no intersection)
 
-    def route_path(self, lane_ids: list[str]) -> Path:
-        return Path.concat([self.lanes[i].path for i in lane_ids])
+    def route_path(self, lane_ids: list[str]) -> Polyline:
+        return Polyline.concat([self.lanes[i].path for i in lane_ids])
 
 
 class _Builder:
@@ -250,9 +252,9 @@ class _Builder:
         self.areas: list[tuple[str, str, np.ndarray]] = []
         self.lights: dict[str, TrafficLight] = {}
         self.markings: list[tuple[str, np.ndarray]] = []
-        self.shoulders: list[Path] = []
+        self.shoulders: list[Polyline] = []
         self.walkways: list[np.ndarray] = []
-        self.sidewalks: list[Path] = []
+        self.sidewalks: list[Polyline] = []
         self.half_size = 0.0
         self._next = 1000
 
@@ -260,7 +262,7 @@ class _Builder:
         self._next += 1
         return str(self._next)
 
-    def carriageway(self, ref: Path, n: int, shoulder: bool) -> tuple[list[str], list[str]]:
+    def carriageway(self, ref: Polyline, n: int, shoulder: bool) -> tuple[list[str], list[str]]:
         """Two directions of ``n`` lanes around reference line ``ref``; returns (forward ids, backward ids)."""
         w = LANE_WIDTH
         ids = {}
@@ -348,7 +350,7 @@ def intersection_road(
         th = arm * math.pi / 2
         u = np.array([math.cos(th), math.sin(th)])
         # Reference line of the arm runs outward; "forward" lanes (right of the reference) are the outbound ones.
-        ref = Path.from_points([u * hw, u * (hw + arm_length)])
+        ref = Polyline.from_points([u * hw, u * (hw + arm_length)])
         out_ids, in_ids = b.carriageway(ref, n_lanes, shoulder)
         outbound[arm], inbound[arm] = out_ids, in_ids
         # Stop line across the inbound lanes (at the intersection edge).

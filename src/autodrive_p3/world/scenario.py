@@ -24,7 +24,7 @@ import numpy as np
 from autodrive_p3.world.agents import B_COMF, DIMENSIONS, S0, Actor
 from autodrive_p3.world.roads import (
     LANE_WIDTH,
-    Path,
+    Polyline,
     RoadMap,
     intersection_road,
     linear_road,
@@ -235,7 +235,7 @@ def generate_scene(knobs: Any, source: str, seed: int, index: int, name: str) ->
         for j in range(int(rng.integers(1, 4))):
             start_off = 2.5 + float(rng.uniform(0.0, 1.0)) + 1.6 * j
             p0 = np.array([cx, cy]) - n * start_off + np.array([math.cos(cyaw), math.sin(cyaw)]) * rng.uniform(-1, 1)
-            cross = Path.from_points([p0, p0 + n * (start_off + far)])
+            cross = Polyline.from_points([p0, p0 + n * (start_off + far)])
             add("pedestrian", cross, 0.0, v_ped, v_ped * float(rng.uniform(0.9, 1.1)), "walk")
     # --- background traffic ----------------------------------------------------------------------------------------
     for lid, lane in m.lanes.items():
@@ -301,13 +301,13 @@ def _buildings(m: RoadMap, rng: np.random.Generator) -> list[tuple[float, float,
     return out
 
 
-def _arm_of(path: Path) -> int:
+def _arm_of(path: Polyline) -> int:
     """Arm index (0 E, 1 N, 2 W, 3 S) of a local-frame lane from the direction of its farthest point."""
     far = path.xy[np.argmax(np.hypot(path.xy[:, 0], path.xy[:, 1]))]
     return int(round(math.atan2(far[1], far[0]) / (math.pi / 2))) % 4
 
 
-def _inbound(path: Path) -> bool:
+def _inbound(path: Polyline) -> bool:
     return float(np.hypot(*path.xy[-1])) < float(np.hypot(*path.xy[0]))
 
 

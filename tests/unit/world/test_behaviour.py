@@ -10,14 +10,14 @@ import pytest
 
 from autodrive_p3.world.agents import Actor
 from autodrive_p3.world.ego import driving_command
-from autodrive_p3.world.roads import Path, intersection_road, linear_road
+from autodrive_p3.world.roads import Polyline, intersection_road, linear_road
 from autodrive_p3.world.scenario import EGO, Scene
 from autodrive_p3.world.sim import simulate
 
 E = EGO["nuscenes"]
 
 
-def _ego(path: Path, s: float, v: float, stop_lines=()) -> Actor:
+def _ego(path: Polyline, s: float, v: float, stop_lines=()) -> Actor:
     return Actor("ego", "car", E["length"], E["width"], E["height"], path, s, v, 12.0,
                  stop_lines=list(stop_lines), centre_offset=E["centre_offset"])  # fmt: skip
 
@@ -93,7 +93,7 @@ def test_ego_yields_to_a_crossing_pedestrian(pedestrian):
     if pedestrian:  # walks slowly across the ego lane 30 m ahead, starting 3 m to its right
         x0 = float(scene.ego.path.pose(55.0)[0])
         y0 = float(scene.ego.path.xy[0, 1])
-        walk = Path.from_points([[x0, y0 - 3.0], [x0, y0 + 12.0]])
+        walk = Polyline.from_points([[x0, y0 - 3.0], [x0, y0 + 12.0]])
         scene.actors.append(Actor("ped", "pedestrian", 0.6, 0.6, 1.75, walk, 0.0, 0.7, 0.7, "walk"))
     log = simulate(scene)
     if pedestrian:

@@ -14,7 +14,7 @@ from autodrive_p3.config import load_params
 from autodrive_p3.metrics import pdms
 from autodrive_p3.world.agents import A_LAT, curvature_speed
 from autodrive_p3.world.navsim_writer import log_name_of, write_log
-from autodrive_p3.world.roads import Path, connector_path, curvature_path
+from autodrive_p3.world.roads import Polyline, connector_path, curvature_path
 from autodrive_p3.world.scenario import generate_scene
 from autodrive_p3.world.sim import simulate
 
@@ -29,7 +29,7 @@ def test_curvature_reads_one_over_radius_whatever_the_vertex_spacing():
 
 
 def test_a_lone_kink_reads_as_a_corner_of_window_radius():
-    k = Path.from_points([[0.0, 0.0], [50.0, 0.0], [50.0, 50.0]]).curvature(window=3.0)
+    k = Polyline.from_points([[0.0, 0.0], [50.0, 0.0], [50.0, 50.0]]).curvature(window=3.0)
     np.testing.assert_allclose(k, [0.0, (math.pi / 2) / 3.0, 0.0])
 
 
@@ -45,8 +45,8 @@ def test_connector_meets_its_lanes_with_zero_curvature():
 def test_turn_speed_respects_the_peak_curvature_of_a_short_connector():
     # a 90-degree connector between two long straights (vertices 50 m apart there, ~1 m on the turn)
     turn = connector_path((0.0, 0.0), 0.0, (9.0, -9.0), -math.pi / 2)
-    route = Path.concat([Path.from_points([[-50.0, 0.0], [0.0, 0.0]]), turn,
-                         Path.from_points([[9.0, -9.0], [9.0, -59.0]])])  # fmt: skip
+    route = Polyline.concat([Polyline.from_points([[-50.0, 0.0], [0.0, 0.0]]), turn,
+                         Polyline.from_points([[9.0, -9.0], [9.0, -59.0]])])  # fmt: skip
     peak = np.abs(connector_path((0.0, 0.0), 0.0, (9.0, -9.0), -math.pi / 2, step=0.05).curvature()).max()
     assert curvature_speed(route).min() <= 1.05 * math.sqrt(A_LAT / peak)
 
