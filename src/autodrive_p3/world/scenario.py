@@ -107,9 +107,24 @@ def _random_route(m: RoadMap, rng: np.random.Generator, start: str) -> list[str]
     return route
 
 
-def generate_scene(knobs: Any, source: str, seed: int, index: int, name: str) -> Scene:
-    """Draw scene ``index`` of ``source`` (nuscenes|navsim). ``knobs``: the source's world config section."""
-    rng = np.random.default_rng([seed, 0 if source == "nuscenes" else 1, index])
+@dataclass
+class _Plan:
+    """What a scene is about, drawn first: the ego's intention, the cause that realises it, and the timing."""
+
+    duration: float
+    intention: str
+    n_lanes: int
+    limit: float
+    v_init: float
+    cause: str
+    waiting: bool  # a stop scene whose ego already waits behind its cause
+    t_event: float  # s, when the ego reaches the turn / light / lead
+    arrive_dist: float  # m, front bumper to the event point at t = 0
+    ego_lane_idx: int
+    shoulder: bool
+
+
+def _plan(knobs: Any, rng: np.random.Generator, index: int) -> _Plan:
     duration = knobs.keyframes * 0.5
     intention = intention_of(dict(knobs.command_mix), index)
     n_lanes = int(rng.integers(knobs.lanes_min, knobs.lanes_max + 1))
@@ -122,7 +137,6 @@ def generate_scene(knobs: Any, source: str, seed: int, index: int, name: str) ->
         "straight": ["free", "slower_lead", "intersection_green", "gentle_curve"],
     }[intention]
     cause = causes[int(rng.integers(len(causes)))]
-    no_spawn: set[str] = set()
     waiting = False
     if intention == "stop":
         # Stop scenes: half the time the ego already waits behind the cause (a red light, a queue, a blocking
@@ -134,22 +148,31 @@ def generate_scene(knobs: Any, source: str, seed: int, index: int, name: str) ->
     else:
         t_event = float(rng.uniform(0.3, 0.6)) * duration  # when the ego reaches the turn / light / lead
         arrive_dist = v_init * t_event  # front bumper to the event point at t = 0
-    ego_lane_idx = {"left": 0, "right": n_lanes - 1}.get(intention, int(rng.integers(n_lanes)))
+    lane_draw = int(rng.integers(n_lanes))  # drawn for every intention (the random stream stays the same)
+    ego_lane_idx = {"left": 0, "right": n_lanes - 1}.get(intention, lane_draw)
     shoulder = bool(rng.random() < 0.6)
+    return _Plan(
+        duration, intention, n_lanes, limit, v_init, cause, waiting, t_event, arrive_dist, ego_lane_idx, shoulder
+    )
 
+
+def _road(plan: _Plan, rng: np.random.Generator) -> tuple[RoadMap, list[str], float, set[str]]:
+    """The local road (ego-centred frame), the ego's route, the event's arc length on it, lanes left empty."""
+    intention, cause, n_lanes, limit = plan.intention, plan.cause, plan.n_lanes, plan.limit
+    no_spawn: set[str] = set()
     if cause.startswith("intersection") or cause == "red_light":
         arm = 140.0
         green, yellow = float(rng.uniform(10, 16)), 3.0
         cycle = (green, yellow, green + yellow + 2.0)
         # Cycle position at the ego's arrival (c counts from the start of green): inside green, just turned red,
         # or anywhere in red for an ego already waiting (the light may turn green during the scene).
-        if waiting and cause == "red_light":
+        if plan.waiting and cause == "red_light":
             c_arr = float(rng.uniform(green + yellow, 2 * (green + yellow)))
         elif cause == "red_light":
             c_arr = float(rng.uniform(green + yellow + 0.5, green + yellow + 3.0))
         else:
             c_arr = float(rng.uniform(min(2.0, green - 4), green - 3.0))
-        local = intersection_road(n_lanes, arm, False, limit, cycle, phase=t_event - c_arr)
+        local = intersection_road(n_lanes, arm, False, limit, cycle, phase=plan.t_event - c_arr)
         inbound = [
             lid
             for lid, ln in local.lanes.items()
@@ -157,7 +180,7 @@ def generate_scene(knobs: Any, source: str, seed: int, index: int, name: str) ->
         ]
         inbound.sort(key=lambda lid: -abs(local.lanes[lid].path.xy[0, 1]))  # leftmost (nearest centre) last
         inbound = inbound[::-1]
-        start = inbound[ego_lane_idx]
+        start = inbound[plan.ego_lane_idx]
         turn = intention if intention in ("left", "right") else "straight"
         conn = next(c for c in local.lanes[start].successors if local.lanes[c].turn == turn)
         route = [start, conn, local.lanes[conn].successors[0]]
@@ -171,43 +194,31 @@ def generate_scene(knobs: Any, source: str, seed: int, index: int, name: str) ->
             angle = float(rng.uniform(1.2, 1.6)) * (1 if intention == "left" else -1)
         elif cause == "gentle_curve":
             angle = float(rng.uniform(-0.3, 0.3))
-        local = linear_road(n_lanes, length, angle, shoulder, limit)
+        local = linear_road(n_lanes, length, angle, plan.shoulder, limit)
         fwd = [lid for lid, ln in local.lanes.items() if abs(ln.path.yaw[0]) < math.pi / 2]
         fwd.sort(key=lambda lid: -local.lanes[lid].path.xy[0, 1])  # nearest the centre line first
-        start = fwd[ego_lane_idx]
-        route = [start]
+        route = [fwd[plan.ego_lane_idx]]
         s_event = length / 3 + (length / 6 if cause == "curve" else 0.0)
-    # Ego starts so that its front bumper reaches the event point near t_event.
-    e = EGO[source]
-    s0 = max(5.0, s_event - arrive_dist - e["centre_offset"] - e["length"] / 2)
-    if cause == "curve":
-        s0 = max(5.0, s0 - 20.0)
-    pose = (float(rng.uniform(-500, 500)), float(rng.uniform(-500, 500)), float(rng.uniform(-math.pi, math.pi)))
-    m = transform_map(local, pose)
-    ego_path = m.route_path(route)
-    ego = Actor(
-        "ego",
-        "car",
-        e["length"],
-        e["width"],
-        e["height"],
-        ego_path,
-        s0,
-        v_init,
-        limit,
-        stop_lines=_stop_lines(m, route),
-        centre_offset=e["centre_offset"],
-    )
-    actors = [ego]
-    uid = iter(range(1, 10_000))
+    return local, route, s_event, no_spawn
 
-    def add(cls, path, s, v, v0, behaviour="drive", **kw):
-        length_, width_, height_ = _dims(rng, cls)
-        actors.append(Actor(f"a{next(uid)}", cls, length_, width_, height_, path, s, v, v0, behaviour, **kw))
-        return actors[-1]
 
-    # --- the cause -------------------------------------------------------------------------------------------------
-    front0 = s0 + e["centre_offset"] + e["length"] / 2
+class _Cast:
+    """The scene's actors in order of creation (index 0 = the ego); :meth:`add` draws an agent's size."""
+
+    def __init__(self, rng: np.random.Generator, ego: Actor) -> None:
+        self.rng, self.actors, self._uid = rng, [ego], iter(range(1, 10_000))
+
+    def add(self, cls, path, s, v, v0, behaviour="drive", **kw) -> Actor:
+        length_, width_, height_ = _dims(self.rng, cls)
+        self.actors.append(
+            Actor(f"a{next(self._uid)}", cls, length_, width_, height_, path, s, v, v0, behaviour, **kw)
+        )
+        return self.actors[-1]
+
+
+def _add_cause(cast: _Cast, plan: _Plan, ego_path: Polyline, front0: float) -> None:
+    """The actor(s) that make the intention visible: a lead vehicle, a blocking vehicle, crossing pedestrians."""
+    rng, cause, v_init, limit, waiting = cast.rng, plan.cause, plan.v_init, plan.limit, plan.waiting
     if cause in ("lead_brakes", "slower_lead"):
         gap = v_init * float(rng.uniform(1.5, 2.5)) + 6.0
         cls = "car" if cause == "lead_brakes" else _pick(rng, {"truck": 0.35, "bus": 0.25, "car": 0.2, "bicycle": 0.2})
@@ -216,28 +227,34 @@ def generate_scene(knobs: Any, source: str, seed: int, index: int, name: str) ->
             v_lead = float(rng.uniform(4.0, 6.0))
         if waiting:  # a queue: the lead stands in front of the ego and drives off later (or not)
             gap, v_lead = S0 + float(rng.uniform(0.0, 1.0)), 0.0
-        lead = add(cls, ego_path, front0 + gap + DIMENSIONS[cls][0] / 2, v_lead, v_lead if not waiting else limit)
+        lead = cast.add(cls, ego_path, front0 + gap + DIMENSIONS[cls][0] / 2, v_lead, v_lead if not waiting else limit)
         if cause == "lead_brakes" and waiting:
-            lead.go_t = float(rng.uniform(0.5, 1.5)) * duration
+            lead.go_t = float(rng.uniform(0.5, 1.5)) * plan.duration
         elif cause == "lead_brakes":
-            lead.stop_t = float(rng.uniform(0.0, 0.2)) * duration
+            lead.stop_t = float(rng.uniform(0.0, 0.2)) * plan.duration
     elif cause == "blocked":
         cls = _pick(rng, {"car": 0.6, "truck": 0.3, "bus": 0.1})
-        add(cls, ego_path, front0 + arrive_dist + S0 + DIMENSIONS[cls][0] / 2, 0.0, 0.0, "stopped")
+        cast.add(cls, ego_path, front0 + plan.arrive_dist + S0 + DIMENSIONS[cls][0] / 2, 0.0, 0.0, "stopped")
     elif cause == "pedestrian":
         # One to three pedestrians crossing in front of the ego, the first already on the road.
-        s_cross = front0 + arrive_dist + 3.0
+        s_cross = front0 + plan.arrive_dist + 3.0
         cx, cy, cyaw = ego_path.pose(s_cross)
         side = 1.0 if rng.random() < 0.5 else -1.0
         n = np.array([-math.sin(cyaw), math.cos(cyaw)]) * side
-        far = (2 * n_lanes + 1) * LANE_WIDTH + 6.0
+        far = (2 * plan.n_lanes + 1) * LANE_WIDTH + 6.0
         v_ped = float(rng.uniform(1.1, 1.5))
         for j in range(int(rng.integers(1, 4))):
             start_off = 2.5 + float(rng.uniform(0.0, 1.0)) + 1.6 * j
             p0 = np.array([cx, cy]) - n * start_off + np.array([math.cos(cyaw), math.sin(cyaw)]) * rng.uniform(-1, 1)
             cross = Polyline.from_points([p0, p0 + n * (start_off + far)])
-            add("pedestrian", cross, 0.0, v_ped, v_ped * float(rng.uniform(0.9, 1.1)), "walk")
-    # --- background traffic ----------------------------------------------------------------------------------------
+            cast.add("pedestrian", cross, 0.0, v_ped, v_ped * float(rng.uniform(0.9, 1.1)), "walk")
+
+
+def _add_background(
+    cast: _Cast, plan: _Plan, knobs: Any, m: RoadMap, start: str, no_spawn: set[str], s0: float, front0: float
+) -> None:
+    """Traffic on every lane, parked cars on the shoulders, pedestrians on the sidewalks."""
+    rng, cause, limit, v_init = cast.rng, plan.cause, plan.limit, plan.v_init
     for lid, lane in m.lanes.items():
         if lane.layer != "LANE" or lid in no_spawn:
             continue
@@ -256,34 +273,70 @@ def generate_scene(knobs: Any, source: str, seed: int, index: int, name: str) ->
                 s += mean_gap * 0.5
                 continue
             v = limit * float(rng.uniform(0.85, 1.05))
-            agent = add(cls, path, s, v, v, stop_lines=_stop_lines(m, route_l))
+            agent = cast.add(cls, path, s, v, v, stop_lines=_stop_lines(m, route_l))
             if lid == start and s > s0:
                 agent.v = agent.v0 = limit  # traffic in the ego lane ahead does not hold the ego up
             s += DIMENSIONS[cls][0] + float(rng.exponential(mean_gap)) + 8.0
     for sh in m.shoulders:
         s = float(rng.exponential(100.0 / max(knobs.parked_density, 1e-3)))
         while s < sh.length - 5:
-            add(_pick(rng, {"car": 0.85, "truck": 0.15}), sh, s, 0.0, 0.0, "parked")
+            cast.add(_pick(rng, {"car": 0.85, "truck": 0.15}), sh, s, 0.0, 0.0, "parked")
             s += 7.0 + float(rng.exponential(100.0 / max(knobs.parked_density, 1e-3)))
     for walk in m.sidewalks:
         s = float(rng.exponential(100.0 / max(knobs.pedestrian_density, 1e-3)))
         while s < walk.length - 2:
             v = float(rng.uniform(0.9, 1.6)) * (1 if rng.random() < 0.85 else 0.0)
-            add("pedestrian", walk, s, v, v, "walk", lat=float(rng.uniform(-0.8, 0.8)))
+            cast.add("pedestrian", walk, s, v, v, "walk", lat=float(rng.uniform(-0.8, 0.8)))
             s += float(rng.exponential(100.0 / max(knobs.pedestrian_density, 1e-3))) + 1.0
-    if rng.random() < knobs.cyclist_rate:
+
+
+def generate_scene(knobs: Any, source: str, seed: int, index: int, name: str) -> Scene:
+    """Draw scene ``index`` of ``source`` (nuscenes|navsim). ``knobs``: the source's world config section.
+
+    In this order (one random stream, so the order is part of the scene): the plan (:func:`_plan`), the road
+    (:func:`_road`), the ego's placement, the cause (:func:`_add_cause`), the background (:func:`_add_background`).
+    """
+    rng = np.random.default_rng([seed, 0 if source == "nuscenes" else 1, index])
+    plan = _plan(knobs, rng, index)
+    local, route, s_event, no_spawn = _road(plan, rng)
+    # Ego starts so that its front bumper reaches the event point near t_event.
+    e = EGO[source]
+    s0 = max(5.0, s_event - plan.arrive_dist - e["centre_offset"] - e["length"] / 2)
+    if plan.cause == "curve":
+        s0 = max(5.0, s0 - 20.0)
+    pose = (float(rng.uniform(-500, 500)), float(rng.uniform(-500, 500)), float(rng.uniform(-math.pi, math.pi)))
+    m = transform_map(local, pose)
+    ego_path = m.route_path(route)
+    ego = Actor(
+        "ego",
+        "car",
+        e["length"],
+        e["width"],
+        e["height"],
+        ego_path,
+        s0,
+        plan.v_init,
+        plan.limit,
+        stop_lines=_stop_lines(m, route),
+        centre_offset=e["centre_offset"],
+    )
+    cast = _Cast(rng, ego)
+    front0 = s0 + e["centre_offset"] + e["length"] / 2
+    _add_cause(cast, plan, ego_path, front0)
+    _add_background(cast, plan, knobs, m, route[0], no_spawn, s0, front0)
+    if rng.random() < knobs.cyclist_rate:  # a cyclist near the kerb of the ego's lane
         cls = "bicycle" if rng.random() < 0.7 else "motorcycle"
         v = float(rng.uniform(3.5, 6.0))
-        add(cls, ego_path, front0 + float(rng.uniform(10, 40)), v, v, lat=-(LANE_WIDTH / 2 - 0.7))
+        cast.add(cls, ego_path, front0 + float(rng.uniform(10, 40)), v, v, lat=-(LANE_WIDTH / 2 - 0.7))
     return Scene(
         name,
         m,
-        _drop_overlaps(actors),
+        _drop_overlaps(cast.actors),
         route,
-        intention,
-        cause,
-        duration,
-        {"speed_limit": limit, "buildings": _buildings(m, rng)},
+        plan.intention,
+        plan.cause,
+        plan.duration,
+        {"speed_limit": plan.limit, "buildings": _buildings(m, rng)},
     )
 
 
