@@ -155,7 +155,7 @@ class OpenAIBackend:
             "mm_processor_kwargs": {"min_pixels": px, "max_pixels": px},
         }
 
-    def _one(self, client: ChatClient, sample: Sample, mode: Mode) -> Generation:
+    def _answer(self, client: ChatClient, sample: Sample, mode: Mode) -> Generation:
         try:
             r = client.chat(self.request_body(sample, mode))
         except ChatError as e:
@@ -170,7 +170,7 @@ class OpenAIBackend:
             ) as client,
             ThreadPoolExecutor(max_workers=self.cfg.concurrency) as pool,
         ):
-            return list(pool.map(lambda s: self._one(client, s, mode), samples))
+            return list(pool.map(lambda s: self._answer(client, s, mode), samples))
 
 
 def make_backend(cfg: GenerationConfig, model_dir: str | Path, root: str | Path = ".") -> Backend:

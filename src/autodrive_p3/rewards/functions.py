@@ -263,7 +263,7 @@ class PdmsReward:
             scores = self._pool.map(_pdms_worker_score, [(ref, poses, *args) for _, ref, poses in jobs])
         else:
             scorer = self.scorer or _default_scorer
-            scores = (_pdms_one(scorer, self.cases[ref], poses, *args) for _, ref, poses in jobs)
+            scores = (_pdms_score(scorer, self.cases[ref], poses, *args) for _, ref, poses in jobs)
         for (i, _, _), value in zip(jobs, scores, strict=True):
             out[i] = value
         return out
@@ -282,14 +282,14 @@ class PdmsReward:
         return f"PdmsReward(cases={n}, version={self.version!r}, human_penalty_filter={self.human_penalty_filter})"
 
 
-def _pdms_one(scorer: Callable[..., Mapping[str, float]], case: dict, poses: np.ndarray, version, hpf) -> float:
+def _pdms_score(scorer: Callable[..., Mapping[str, float]], case: dict, poses: np.ndarray, version, hpf) -> float:
     return float(scorer(case, poses, version=version, human_penalty_filter=hpf)["score"])
 
 
 def _pdms_worker_score(context: dict[str, Any], job: tuple[str, np.ndarray, str, bool]) -> float:
     # context = the PdmsPool's: the cases and the scorer, sent once per worker
     ref, poses, version, hpf = job
-    return _pdms_one(context["scorer"] or _default_scorer, context["cases"][ref], poses, version, hpf)
+    return _pdms_score(context["scorer"] or _default_scorer, context["cases"][ref], poses, version, hpf)
 
 
 class TotalReward:

@@ -84,11 +84,11 @@ class OpenAITeacher:
             cfg.base_url, self._api_key, cfg.timeout_s, cfg.max_retries, cfg.backoff_s, cfg.concurrency
         )
         with client, ThreadPoolExecutor(max_workers=self.cfg.concurrency) as pool:
-            futures = [pool.submit(self._one, client, s, stage, prompt, attempt) for s, stage, prompt in jobs]
+            futures = [pool.submit(self._ask, client, s, stage, prompt, attempt) for s, stage, prompt in jobs]
             desc = f"cot/{jobs[0][1]} (attempt {attempt})"
             return [f.result() for f in tqdm(futures, desc=desc, disable=not self.progress, leave=False)]
 
-    def _one(self, client: ChatClient, sample: Sample, stage: str, prompt: str, attempt: int) -> StageOutput:
+    def _ask(self, client: ChatClient, sample: Sample, stage: str, prompt: str, attempt: int) -> StageOutput:
         image = self.image_root / sample.frames[-1]  # the final frame, as in the paper's prompts
         try:
             data = image.read_bytes()
