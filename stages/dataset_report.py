@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from autodrive_p3.atomic import write_text
 from autodrive_p3.config import Params, load_params, to_dict
 from autodrive_p3.data.report import markdown, plot, tables
 from autodrive_p3.data.store import read_samples
@@ -41,8 +42,8 @@ def main(params: Params) -> dict[str, float]:
         metrics[f"{source}_key_objects_per_frame"] = float(t["objects_per_frame"]["average"])
         for c, n in t["commands"].items():
             metrics[f"{source}_command_{c}"] = float(n)
-        (out / f"{source}.json").write_text(json.dumps(t, indent=2) + "\n")
-    (out / "dataset_report.md").write_text("\n".join(parts))
+        write_text(out / f"{source}.json", json.dumps(t, indent=2) + "\n")
+    write_text(out / "dataset_report.md", "\n".join(parts))
     write_metrics(out / "metrics.json", metrics)
     run_params = {"dataset_report": to_dict(cfg), "common": to_dict(params.common)}
     with start_run(params.tracking, "dataset_report", run_params) as t:

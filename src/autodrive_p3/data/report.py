@@ -21,6 +21,7 @@ from collections import Counter
 from collections.abc import Sequence
 from typing import Any
 
+from autodrive_p3.atomic import atomic_path
 from autodrive_p3.types import ACTIONS, CLASSES, Sample
 
 PER_FRAME_BINS = ("0", "1", "2", "3", "4", ">4")
@@ -143,5 +144,6 @@ def plot(source: str, t: dict[str, Any], path) -> None:
         ax.set_xticks(range(len(keys)), keys, rotation=30, fontsize=8)
         ax.set_title(f"{source}: {title}", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=100, format="png")
     plt.close(fig)
