@@ -15,7 +15,7 @@ the text cannot show them (the answer lists are empty).
 
 Example:
     >>> import numpy as np
-    >>> from autodrive_p3.data.keyobjects import CommandRule
+    >>> from autodrive_p3.config import CommandRule
     >>> s = synthetic_samples(3, "navsim", np.random.default_rng(0), CommandRule(2.0, 1.0))
     >>> len(s), len(s[0].history), len(s[0].future), s[0].history[-1]
     (3, 4, 8, (0.0, 0.0))
@@ -25,7 +25,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from autodrive_p3.data.keyobjects import CommandRule, ego_command
+from autodrive_p3.config import CommandRule
+from autodrive_p3.data.keyobjects import ego_command
 from autodrive_p3.types import HISTORY, HORIZON, STEP_S, Sample
 
 DT = 0.05

@@ -5,7 +5,7 @@ Input is ``data/p3/nuscenes/occupancy.parquet`` (written by the data build): one
 (future boxes, t = 1..6, in the *current* LIDAR_TOP frame: centre x right / y forward in metres, yaw CCW from +x,
 length along the heading, width, full nuScenes category, ``seen``).
 
-Rasterisation (metrics.md §1.4): the 4 bottom corners of each box -> cell ``round((p + 50) / 0.5)`` (numpy's
+Rasterisation (docs/metrics.md §1.4): the 4 bottom corners of each box -> cell ``round((p + 50) / 0.5)`` (numpy's
 round, as the references) -> ``cv2.fillPoly`` with the point (col, row), one call per box.
 
 * **UniAD** (``convention="uniad"``): rows = forward (y), cols = right (x); the 7 vehicle detection classes of
@@ -31,12 +31,12 @@ Example:
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
-from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
 
+from autodrive_p3.boxes import box_corners
 from autodrive_p3.metrics.open_loop import CONVENTIONS, DX, GRID, N_STEPS, Convention
 
 # mmdet3d NuScenesDataset.NameMapping keys that map to a detection class, minus the non-vehicles.
@@ -68,18 +68,6 @@ def keeps(category: str, seen: bool, convention: Convention) -> bool:
     if convention == "stp3":
         return seen and ("vehicle" in category or "human" in category)
     raise ValueError(f"convention: expected one of {CONVENTIONS}, got {convention!r}")
-
-
-def box_corners(x, y, yaw, length, width) -> np.ndarray:
-    """float (..., 4, 2) bottom corners (x right, y forward) of boxes; arguments broadcast."""
-    x, y, yaw, length, width = (np.asarray(v, dtype=np.float64) for v in (x, y, yaw, length, width))
-    c, s = np.cos(yaw), np.sin(yaw)
-    lon = np.array([1.0, 1.0, -1.0, -1.0])  # front-left, front-right, rear-right, rear-left
-    lat = np.array([1.0, -1.0, -1.0, 1.0])
-    hl, hw = (length / 2)[..., None] * lon, (width / 2)[..., None] * lat
-    cx = x[..., None] + hl * c[..., None] - hw * s[..., None]
-    cy = y[..., None] + hl * s[..., None] + hw * c[..., None]
-    return np.stack([cx, cy], axis=-1)
 
 
 def corner_cells(corners: np.ndarray, convention: Convention) -> np.ndarray:
@@ -119,21 +107,3 @@ def rasterize(records: Sequence[Mapping[str, Any]], convention: Convention) -> t
         for step, boxes in by_step.items():
             occ[i, step - 1] = rasterize_frame(boxes, convention)
     return occ, valid
-
-
-def read_occupancy(path: str | Path) -> dict[str, dict[str, Any]]:
-    """``metric_ref -> record`` from an ``occupancy.parquet`` (schema checked by the data package's reader)."""
-    from autodrive_p3.data.occupancy import read_occupancy as read_rows
-
-    return {rec["metric_ref"]: rec for rec in read_rows(path)}
-
-
-def load_occupancy(
-    path: str | Path, metric_refs: Sequence[str], convention: Convention
-) -> tuple[np.ndarray, np.ndarray]:
-    """Occupancy and valid mask for ``metric_refs`` (in that order) from an ``occupancy.parquet``."""
-    records = read_occupancy(path)
-    absent = [m for m in metric_refs if m not in records]
-    if absent:
-        raise KeyError(f"{path}: no occupancy record for metric_ref {absent[0]!r} ({len(absent)} missing)")
-    return rasterize([records[m] for m in metric_refs], convention)

@@ -1,4 +1,4 @@
-"""Score a JSONL of trajectories against a JSONL of metric cases, in parallel (``autodrive-p3 score navsim``).
+"""Score trajectories against metric cases, in parallel (``autodrive-p3 score navsim``).
 
 Trajectories file: one JSON object per line, ``{"token": <metric case token>, "poses": [[x, y, heading] x 8], ...}``
 (relative to the rear axle at t0, 0.5 s apart); any other keys (``id``, ``sample_id``, ``rollout``...) are copied to
@@ -13,16 +13,14 @@ from __future__ import annotations
 
 import json
 import math
-import multiprocessing as mp
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
 from autodrive_p3.metrics import pdms
-from autodrive_p3.metrics.metric_case import read_cases
-
-_WORKER_CASES: dict[str, dict] = {}
+from autodrive_p3.metrics.metric_case import read_cases, read_cases_folder
+from autodrive_p3.metrics.pdms_pool import PdmsPool
 
 
 def read_trajectories(path: str | Path) -> list[dict]:
@@ -46,14 +44,17 @@ def read_trajectories(path: str | Path) -> list[dict]:
     return out
 
 
-def _load_cases(cases_path: str) -> None:
-    _WORKER_CASES.clear()
-    _WORKER_CASES.update({c["token"]: c for c in read_cases(cases_path)})
+def load_cases(cases_path: str | Path) -> dict[str, dict]:
+    """``token -> case`` from a metric-case JSONL file or a folder of them, every case validated."""
+    if Path(cases_path).is_dir():
+        return read_cases_folder(cases_path)
+    return {c["token"]: c for c in read_cases(cases_path)}
 
 
-def _score_group(task: tuple[str, list[int], list, str, bool]) -> tuple[list[int], list[dict], np.ndarray]:
-    token, lines, poses, version, hpf = task
-    rows, states = pdms.score_batch(_WORKER_CASES[token], np.asarray(poses, dtype=np.float64), version, hpf)
+def _score_group(_context: dict, task: tuple[dict, list[int], list, str, bool]) -> tuple[list[int], list, np.ndarray]:
+    # a task carries its own case: each case is sent to one worker, once
+    case, lines, poses, version, hpf = task
+    rows, states = pdms.score_batch(case, np.asarray(poses, dtype=np.float64), version, hpf)
     return lines, rows, states
 
 
@@ -67,11 +68,29 @@ def score_files(
     progress: bool = True,
 ) -> list[dict]:
     """Score every trajectory line; returns the output rows in input order."""
+    trajectories = read_trajectories(trajectories_path)
+    return score_trajectories(
+        cases_path, trajectories, version, human_penalty_filter, workers, extended_comfort, progress, trajectories_path
+    )
+
+
+def score_trajectories(
+    cases_path: str | Path,
+    trajectories: list[dict],
+    version: pdms.Version = "v1",
+    human_penalty_filter: bool = False,
+    workers: int = 1,
+    extended_comfort: bool = False,
+    progress: bool = True,
+    trajectories_path: str | Path = "trajectories",
+) -> list[dict]:
+    """Score trajectory records (``token``, ``poses`` 8 x 3, any other keys copied); rows in input order.
+
+    ``cases_path`` is a metric-case JSONL file or a folder of them (the evaluate stage's ``evaluate.navsim_cases``).
+    """
     if extended_comfort and version != "v2":
         raise ValueError("extended comfort exists in navsim v2 only (use version v2)")
-    trajectories = read_trajectories(trajectories_path)
-    _load_cases(str(cases_path))  # validates every case up front; forked workers inherit them
-    cases = dict(_WORKER_CASES)
+    cases = load_cases(cases_path)  # validates every case up front
     groups: dict[str, list[int]] = {}
     for i, rec in enumerate(trajectories):
         if rec["token"] not in cases:
@@ -80,16 +99,14 @@ def score_files(
     if extended_comfort and any(len(v) > 1 for v in groups.values()):
         raise ValueError("extended comfort needs exactly one trajectory per token")
     tasks = [
-        (tok, idx, [trajectories[i]["poses"] for i in idx], version, human_penalty_filter)
+        (cases[tok], idx, [trajectories[i]["poses"] for i in idx], version, human_penalty_filter)
         for tok, idx in groups.items()
     ]
     rows: list[dict | None] = [None] * len(trajectories)
     states: dict[str, np.ndarray] = {}
-    # fork (before the progress bar's thread starts): workers inherit the parsed cases, nothing is re-read
-    pool = mp.get_context("fork").Pool(workers) if workers > 1 else None
+    pool = PdmsPool(workers) if workers > 1 else None
     try:
-        chunk = max(1, len(tasks) // (8 * workers))
-        results = pool.imap_unordered(_score_group, tasks, chunksize=chunk) if pool else map(_score_group, tasks)
+        results = pool.map(_score_group, tasks) if pool else (_score_group({}, t) for t in tasks)
         with tqdm(total=len(trajectories), disable=not progress, desc=f"PDMS {version}", unit="traj") as bar:
             for lines, scored, st in results:
                 for j, (i, row) in enumerate(zip(lines, scored, strict=True)):
@@ -100,7 +117,7 @@ def score_files(
                 bar.update(len(lines))
     finally:
         if pool is not None:
-            pool.terminate()
+            pool.close()
     if extended_comfort:
         pdms.add_extended_comfort(rows, states, pdms.previous_frames(cases.values()))
     return rows  # type: ignore[return-value]

@@ -6,8 +6,9 @@ import pytest
 import torch
 from transformers import TrainerCallback
 
+from autodrive_p3.answer import MODES, target_text
 from autodrive_p3.config import TextWarmupConfig, load_params
-from autodrive_p3.data.prompts import MODES, prompt_text, target_text
+from autodrive_p3.data.prompts import prompt_text
 from autodrive_p3.policy.model import load_policy
 from autodrive_p3.policy.tiny import save_tiny
 from autodrive_p3.training.sft import (
@@ -78,7 +79,7 @@ def test_text_warmup_lowers_the_answer_loss_deterministically(world):
 
 def test_text_warmup_mixes_fresh_ego_motion_into_each_batch(world, monkeypatch):
     from autodrive_p3.data import ego_motion
-    from autodrive_p3.data.keyobjects import CommandRule
+    from autodrive_p3.config import CommandRule
 
     root, samples, base = world
     drawn = []
