@@ -7,7 +7,9 @@ import json
 
 import pyarrow.parquet as pq
 
+from autodrive_p3.config import load_params
 from stages import base_model, evaluate
+from tests.conftest import REPO_ROOT
 from tests.factories import tmp_params, write_eval_fixture, write_fixture
 
 
@@ -56,8 +58,8 @@ def test_zero_max_new_tokens_is_derived_from_the_train_answers(tmp_path, monkeyp
     assert evaluate.generation_config(dataclasses.replace(params, evaluate=fixed), folder).max_new_tokens == 5
 
 
-def test_grpo_variants_are_scored_on_the_prompts_they_were_trained_on(tmp_path):
-    params = tmp_params(tmp_path)
+def test_grpo_variants_are_scored_on_the_prompts_they_were_trained_on():
+    params = load_params(REPO_ROOT / "params.yaml")
     assert evaluate.prompt_inputs("sft", params) == (True, True)
     assert evaluate.prompt_inputs("grpo/p3", params) == (True, True)
     assert evaluate.prompt_inputs("grpo/no_history", params) == (False, True)

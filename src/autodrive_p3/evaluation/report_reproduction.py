@@ -34,6 +34,13 @@ def load_runs(out: Path, seeds: list[int] | None = None) -> tuple[dict, dict]:
             if curve.is_file():
                 with curve.open() as f:
                     rows = [{k: float(v) for k, v in r.items() if v != ""} for r in csv.DictReader(f)]
+                grpo = vdir / "grpo_metrics.json"
+                if grpo.is_file():  # the held-out reward before (step 0) and after training ends the curve
+                    m = json.loads(grpo.read_text())
+                    if "before/reward" in m:
+                        rows = [{"step": 0.0, "heldout/reward": m["before/reward"]}, *rows]
+                    if "after/reward" in m:
+                        rows.append({"step": m["steps"], "heldout/reward": m["after/reward"]})
                 curves.setdefault(vdir.name, {})[seed] = rows
     if not runs:
         raise FileNotFoundError(f"{out}/runs: no runs (python -m flows.reproduce writes them)")

@@ -276,6 +276,7 @@ def goals(summary: dict, curves: dict[str, dict[int, list[dict]]] | None = None)
             "; ".join(f"p3-planning_only {fmt(v)}" for v in vals) or "planning_only did not run",
         )
     if curves is not None:
+        # before training, every eval_steps, after training: the held-out (validation) reward of each seed's run
         held = [c for c in curves.get("p3", {}).values() if c]
         rises = [_rises([r.get("heldout/reward") for r in c]) for c in held]
         rises = [r for r in rises if r is not None]

@@ -297,10 +297,19 @@ class CurveCallback(TrainerCallback):
         self.tracker, self.reward_names, self.detector = tracker, list(reward_names), detector
         self.log_checkpoints = log_checkpoints
         self.rows: list[dict[str, float]] = []
+        self.training = False  # held-out evaluations inside trainer.train() go into the curve
+
+    def on_train_begin(self, args, state, control, **kwargs):
+        self.training = True
+
+    def on_train_end(self, args, state, control, **kwargs):
+        self.training = False
 
     def on_log(self, args, state, control, logs=None, **kwargs):
         logs = logs or {}
-        if "eval_reward" in logs:  # a held-out evaluation during training (trainer eval_strategy: steps)
+        if "eval_reward" in logs:  # held-out evaluation: the curve keeps those during training (eval_strategy: steps)
+            if not self.training:
+                return  # before / after training: the stage reports those as before/* and after/*
             held = {"heldout/reward": float(logs["eval_reward"])}
             held.update({f"heldout/{k.split('/')[1]}": float(v) for k, v in logs.items() if _is_eval_component(k)})
             self.tracker.log_metrics(held, step=state.global_step)

@@ -284,3 +284,23 @@ def test_zero_completion_length_is_derived_from_the_train_answers(tiny_dir, rows
     tr = make_trainer(tiny_dir, rows, tmp_path, max_completion_length=0)
     samples = [Sample.from_row(r) for r in rows[1]]
     assert tr.args.max_completion_length == sample_budget(tr.processing_class.tokenizer, samples, "fast") > 6
+
+
+def test_curve_keeps_held_out_rewards_logged_during_training_only():
+    from types import SimpleNamespace
+
+    from autodrive_p3.tracking import NullTracker
+    from autodrive_p3.training.grpo import CollapseDetector, CurveCallback
+
+    cb = CurveCallback(NullTracker(), ["format"], CollapseDetector(1.0, 0.5), log_checkpoints=False)
+    at = SimpleNamespace
+    cb.on_log(None, at(global_step=0), None, logs={"eval_reward": 1.0})  # before training: metrics, not curve
+    cb.on_train_begin(None, at(global_step=0), None)
+    cb.on_log(None, at(global_step=1), None, logs={"reward": 2.0, "rewards/format/mean": 1.0})
+    cb.on_log(None, at(global_step=1), None, logs={"eval_reward": 1.5, "eval_rewards/format/mean": 0.9})
+    cb.on_log(None, at(global_step=2), None, logs={"eval_reward": 1.7})
+    cb.on_train_end(None, at(global_step=2), None)
+    cb.on_log(None, at(global_step=2), None, logs={"eval_reward": 9.0})  # after training: metrics, not curve
+    assert [r["step"] for r in cb.rows] == [1, 2]
+    assert cb.rows[0]["reward/total"] == 2.0 and cb.rows[0]["heldout/reward"] == 1.5
+    assert cb.rows[0]["heldout/format"] == 0.9 and cb.rows[1] == {"step": 2, "heldout/reward": 1.7}
