@@ -104,6 +104,7 @@ model:
   tiny:                   # sizes of the tiny model (embedded default only; ignored for a local folder)
     vocab_size: 2048      # upper bound of the BPE vocabulary trained on the training prompts + answers
     bpe_min_frequency: 2  # byte pairs seen once are not merged (no one-off number tokens)
+    digits_per_token: 3   # longest digit run per pre-token: 3 (answers ~half as long) or 1 (Qwen2's own split)
     hidden_size: 128      # language model width
     intermediate_size: 256  # language model MLP width
     num_hidden_layers: 4  # language model depth (2 x 64 wide learnt the answer format far slower)

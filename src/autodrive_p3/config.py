@@ -262,6 +262,7 @@ class TinyModelConfig:
 
     vocab_size: int  # upper bound of the BPE vocabulary trained on the prompts and answers
     bpe_min_frequency: int  # a byte pair seen fewer times in the corpus is never merged
+    digits_per_token: int  # longest digit run one pre-token holds: 3 (shorter answers) or 1 (Qwen2's split)
     hidden_size: int
     intermediate_size: int
     num_hidden_layers: int
@@ -277,6 +278,8 @@ class TinyModelConfig:
     def __post_init__(self) -> None:
         if self.vocab_size < 300:
             raise ValueError(f"vocab_size must be >= 300 (256 bytes + special tokens), got {self.vocab_size}")
+        if not 1 <= self.digits_per_token <= 3:
+            raise ValueError(f"digits_per_token must be 1, 2 or 3, got {self.digits_per_token}")
         if self.bpe_min_frequency < 1:
             raise ValueError(f"bpe_min_frequency must be >= 1, got {self.bpe_min_frequency}")
         if self.hidden_size % self.num_attention_heads:

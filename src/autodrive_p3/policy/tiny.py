@@ -68,7 +68,9 @@ SPECIAL_TOKENS = (
 # answer tokenizes the same alone as after "<|im_start|>assistant\n" (the SFT collator checks it).
 # The folder's tokenizer is a plain fast tokenizer (tokenizer.json as trained): transformers 5's Qwen2Tokenizer
 # rebuilds Qwen's own split from vocab + merges when it loads, which would not match the merges learnt here.
-_SPLIT = r"\p{N}{1,3}|[^\p{N}\r\n]+|[\r\n]+"
+# ``model.tiny.digits_per_token`` sets the run length: 3 (the default: answers about half as long) or 1 (Qwen2's own
+# one digit per token, which lets digit-wise arithmetic compose; docs/demo.md measures both).
+_SPLIT = r"\p{{N}}{{1,{digits}}}|[^\p{{N}}\r\n]+|[\r\n]+"
 
 DEFAULT_SYSTEM = "You are a helpful assistant."
 
@@ -99,7 +101,9 @@ CHAT_TEMPLATE = (
 )
 
 
-def train_tokenizer(texts: Iterable[str], vocab_size: int, min_frequency: int = 2) -> PreTrainedTokenizerFast:
+def train_tokenizer(
+    texts: Iterable[str], vocab_size: int, min_frequency: int = 2, digits_per_token: int = 3
+) -> PreTrainedTokenizerFast:
     """Byte-level BPE trained on ``texts`` with Qwen's special tokens; eos = ``<|im_end|>``, pad = ``<|endoftext|>``.
 
     ``vocab_size`` is an upper bound: a small corpus yields fewer merges; a pair seen fewer than ``min_frequency``
@@ -110,7 +114,7 @@ def train_tokenizer(texts: Iterable[str], vocab_size: int, min_frequency: int = 
     tok.normalizer = normalizers.NFC()
     tok.pre_tokenizer = pre_tokenizers.Sequence(
         [
-            pre_tokenizers.Split(Regex(_SPLIT), behavior="isolated"),
+            pre_tokenizers.Split(Regex(_SPLIT.format(digits=digits_per_token)), behavior="isolated"),
             pre_tokenizers.ByteLevel(add_prefix_space=False, use_regex=False),
         ]
     )
@@ -190,7 +194,7 @@ def build_tiny(
     texts: Iterable[str], cfg: TinyModelConfig, seed: int
 ) -> tuple[Qwen2_5_VLForConditionalGeneration, Qwen2_5_VLProcessor]:
     """Tokenizer trained on ``texts``, processor, and a randomly initialised model (``torch.manual_seed(seed)``)."""
-    tokenizer = train_tokenizer(texts, cfg.vocab_size, cfg.bpe_min_frequency)
+    tokenizer = train_tokenizer(texts, cfg.vocab_size, cfg.bpe_min_frequency, cfg.digits_per_token)
     processor = build_processor(tokenizer, cfg.frame_pixels)
     torch.manual_seed(seed)
     model = Qwen2_5_VLForConditionalGeneration(tiny_config(cfg, tokenizer))

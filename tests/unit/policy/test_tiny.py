@@ -9,7 +9,7 @@ import torch
 
 from autodrive_p3.config import load_params
 from autodrive_p3.policy.model import ModelFolderError, check_model_folder, link_model_folder, load_policy
-from autodrive_p3.policy.tiny import CHAT_TEMPLATE, SPECIAL_TOKENS, save_tiny
+from autodrive_p3.policy.tiny import CHAT_TEMPLATE, SPECIAL_TOKENS, save_tiny, train_tokenizer
 
 TEXTS = ["You are an expert driving assistant. <answer_planning>[[0.1, 2.3], [0.2, 4.6]]</answer_planning>"] * 20
 
@@ -117,3 +117,15 @@ def test_tokenizer_training_is_deterministic():
 
     a, b = (train_tokenizer(TEXTS * 2, vocab_size=500) for _ in range(2))
     assert a.get_vocab() == b.get_vocab()
+
+
+@pytest.mark.parametrize(
+    ("digits", "tokens"),
+    [
+        (3, ["-", "22", ".", "01"]),  # runs of up to 3 digits: the default
+        (1, ["-", "2", "2", ".", "0", "1"]),  # one digit per token, as Qwen2's own pre-tokenizer
+    ],
+)
+def test_digits_per_token_sets_how_numbers_split(digits, tokens):
+    tok = train_tokenizer(["-22.01 -13.5 7.25"] * 4, vocab_size=400, min_frequency=1, digits_per_token=digits)
+    assert tok.convert_ids_to_tokens(tok("-22.01").input_ids) == tokens
