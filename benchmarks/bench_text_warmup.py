@@ -1,0 +1,149 @@
+"""How far text-only training takes the tiny model: greedy parse rate, plan L2 and perception on held-out scenes.
+
+The lever study of docs/demo.md ("Levers measured"). Trains a copy of a base model folder with the SFT stage's own
+text warm-up examples (``training.sft.text_example``: the prompt without its video, loss on the answer), optionally
+half synthetic ego motion, and every ``--eval-every`` steps answers held-out samples greedily from the text prompt.
+Held-out = the ``val`` split if the data has one, else every 5th train scene (never the test split).
+
+Run from a workspace that holds ``data/p3`` and a base model, e.g.
+    python benchmarks/bench_text_warmup.py --model models/base --steps 1000 --mix 0.5
+Prints one line per evaluation: step, mean loss of the last 50 steps, seconds, and per benchmark
+``parse`` / ``l2`` (mean over waypoints, m; unparsable answers planned by constant velocity) / ``cv_l2`` / ``perc``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import random
+import time
+
+import numpy as np
+import torch
+
+from autodrive_p3.answer import parse
+from autodrive_p3.config import CommandRule
+from autodrive_p3.data.prompts import messages
+from autodrive_p3.data.sources import read_split
+from autodrive_p3.evaluation.baselines import constant_velocity
+from autodrive_p3.metrics.scores import perception_score
+from autodrive_p3.policy.model import load_policy
+from autodrive_p3.training.sft import IGNORE, text_example
+from autodrive_p3.types import HORIZON
+
+
+def held_out(data: str, n: int) -> tuple[list, list]:
+    train, val = [], []
+    for src in ("nuscenes", "navsim"):
+        tr, va = read_split(data, src, "train", "fast"), read_split(data, src, "val", "fast")
+        if not va:
+            held = set(sorted({s.scene for s in tr})[::5])
+            tr, va = [s for s in tr if s.scene not in held], [s for s in tr if s.scene in held]
+        random.Random(0).shuffle(va)
+        train, val = train + tr, val + va[:n]
+    return train, val
+
+
+def answer(model, proc, samples, max_new: int) -> list[str]:
+    tok = proc.tokenizer
+    texts = []
+    for s in samples:
+        conv = messages(s, "fast")
+        conv[0]["content"] = [p for p in conv[0]["content"] if p["type"] == "text"]
+        texts.append(proc.apply_chat_template(conv, tokenize=False, add_generation_prompt=True))
+    tok.padding_side = "left"
+    batch = tok(texts, return_tensors="pt", padding=True, add_special_tokens=False)
+    with torch.inference_mode():
+        out = model.generate(**batch, max_new_tokens=max_new, do_sample=False, pad_token_id=tok.pad_token_id)
+    return tok.batch_decode(out[:, batch.input_ids.shape[1] :], skip_special_tokens=True)
+
+
+def evaluate(model, proc, val, max_new: int) -> dict:
+    model.eval()
+    res = {}
+    for src in ("nuscenes", "navsim"):
+        vs = [s for s in val if s.source == src]
+        rows = []
+        for i in range(0, len(vs), 8):
+            chunk = vs[i : i + 8]
+            for s, text in zip(chunk, answer(model, proc, chunk, max_new), strict=True):
+                a = parse(text, n_waypoints=HORIZON[s.source])
+                cv, gt = np.asarray(constant_velocity(s)), np.asarray(s.future)
+                plan = np.asarray([p[:2] for p in a.planning]) if a.ok else cv
+                gt_boxes = [o.bbox_2d for o in s.key_objects]
+                perc = perception_score([o.bbox_2d for o in a.perception], gt_boxes) if a.ok else 0.0
+                l2, cv_l2 = np.linalg.norm(plan - gt, axis=-1).mean(), np.linalg.norm(cv - gt, axis=-1).mean()
+                rows.append((a.ok, l2, cv_l2, perc))
+        r = np.asarray(rows, dtype=float)
+        res[src] = {k: round(float(v), 3) for k, v in zip(("parse", "l2", "cv_l2", "perc"), r.mean(0), strict=True)}
+    model.train()
+    return res
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--model", default="models/base")
+    ap.add_argument("--data", default="data")
+    ap.add_argument("--steps", type=int, default=1000)
+    ap.add_argument("--batch", type=int, default=16)
+    ap.add_argument("--lr", type=float, default=3e-3)
+    ap.add_argument("--mix", type=float, default=0.0, help="share of each batch that is synthetic ego motion")
+    ap.add_argument("--eval-every", type=int, default=500)
+    ap.add_argument("--held-out", type=int, default=40, help="held-out samples per benchmark")
+    ap.add_argument("--max-new-tokens", type=int, default=420)
+    ap.add_argument("--save", default="")
+    a = ap.parse_args()
+    train, val = held_out(a.data, a.held_out)
+    print(f"train {len(train)} held-out {len(val)}", flush=True)
+    model, proc = load_policy(a.model)
+    examples = [text_example(proc, s, "fast") for s in train]
+    n_syn = int(round(a.batch * a.mix))
+    if n_syn:
+        from autodrive_p3.data.ego_motion import synthetic_samples
+
+        rng_syn = np.random.default_rng(1)
+        rule = CommandRule(2.0, 1.0)
+    pad = proc.tokenizer.pad_token_id
+    torch.manual_seed(0)
+    rng = random.Random(0)
+    opt = torch.optim.AdamW(model.parameters(), lr=a.lr, weight_decay=0.0)
+    warm = max(1, a.steps // 20)
+
+    def lr_at(k: int) -> float:
+        if k < warm:
+            return a.lr * (k + 1) / warm
+        return a.lr * 0.5 * (1 + math.cos(math.pi * (k - warm) / max(1, a.steps - warm)))
+
+    model.train()
+    order: list[int] = []
+    losses: list[float] = []
+    t0 = time.perf_counter()
+    for k in range(a.steps):
+        while len(order) < a.batch - n_syn:
+            order += rng.sample(range(len(examples)), len(examples))
+        batch, order = [examples[i] for i in order[: a.batch - n_syn]], order[a.batch - n_syn :]
+        for _ in range(n_syn):
+            src = "nuscenes" if rng_syn.random() < 0.5 else "navsim"
+            batch.append(text_example(proc, synthetic_samples(1, src, rng_syn, rule)[0], "fast"))
+        w = max(len(x) for x, _ in batch)
+        ids = torch.tensor([x + [pad] * (w - len(x)) for x, _ in batch])
+        labels = torch.tensor([y + [IGNORE] * (w - len(y)) for _, y in batch])
+        mask = torch.tensor([[1] * len(x) + [0] * (w - len(x)) for x, _ in batch])
+        for g in opt.param_groups:
+            g["lr"] = lr_at(k)
+        loss = model(input_ids=ids, attention_mask=mask, labels=labels).loss
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+        opt.step()
+        opt.zero_grad(set_to_none=True)
+        losses.append(float(loss.detach()))
+        if (k + 1) % a.eval_every == 0 or k + 1 == a.steps:
+            res = evaluate(model, proc, val, a.max_new_tokens)
+            print(f"step {k + 1} loss {np.mean(losses[-50:]):.3f} t {time.perf_counter() - t0:.0f}s {res}", flush=True)
+    if a.save:
+        model.save_pretrained(a.save)
+        proc.save_pretrained(a.save)
+
+
+if __name__ == "__main__":
+    main()
