@@ -29,14 +29,14 @@ sft:
 grpo:
   sources: [nuscenes, navsim]  # the reward's L2 (nuScenes) and PDMS (NAVSIM) terms both train
   max_train_samples: 64     # per source
-  eval_samples: 8           # per source, from the validation split
+  eval_samples: 4           # per source, from the validation split (held-out reward before, at 6, 12 and after)
   eval_split: val
   trainer:
     max_steps: 12
-    per_device_train_batch_size: 16  # 2 prompts x group 8 per step
+    per_device_train_batch_size: 32  # 4 prompts x group 8 per step
     eval_strategy: steps
-    eval_steps: 4
-    save_steps: 4
+    eval_steps: 6
+    save_steps: 6
     learning_rate: 1.0e-4
 evaluate:
   models: [sft, grpo/p3, constant_velocity, ego_mlp, gt]
