@@ -8,7 +8,7 @@ one MLflow experiment (``tracking.experiment``). After each, the run's evaluate 
 per-sample values of every reported metric) and its GRPO curve are copied under ``<out>/runs/seed<k>/<variant>/``;
 ``params.yaml`` is restored from git so no point inherits the previous one's overrides. At the end
 ``reports/reproduction/{summary.json,summary.md,*.png}`` are generated from those runs
-(:mod:`autodrive_p3.evaluation.reproduction`).
+(:mod:`autodrive_p3.evaluation.reproduction`), and the README's results block from them.
 
 Run::
 
@@ -111,7 +111,7 @@ def reproduce(
     summarize_only: bool = False,
 ) -> dict:
     """Every seed's p3 point, then its ablation points; then the summary. Returns summary.json's content."""
-    from autodrive_p3.evaluation.report_reproduction import write_report
+    from autodrive_p3.evaluation.report_reproduction import readme_block, update_readme, write_report
 
     root_path = Path(root) if root else REPO_ROOT
     out_path = root_path / out
@@ -122,7 +122,15 @@ def reproduce(
         for seed in seeds:
             for variant in ("p3", *variants):
                 run_point(root_path / profile, seed, variant, out_path, root_path)
-    return write_report(out_path, seeds=list(seeds))
+    command = "python -m flows.reproduce --seeds " + " ".join(str(x) for x in seeds)
+    if list(variants) != list(ABLATIONS):
+        command += " --variants " + " ".join(variants)
+    if profile != "infra/profiles/demo.yaml":
+        command += f" --profile {profile}"
+    summary = write_report(out_path, seeds=list(seeds), command=command)
+    if profile == "infra/profiles/demo.yaml":  # the README shows the demo's results, never a smoke run's
+        update_readme(root_path / "README.md", readme_block(summary, command))
+    return summary
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -116,3 +116,20 @@ def test_write_report_reads_run_folders_and_writes_json_md_png(tmp_path):
     assert (tmp_path / "reward.png").stat().st_size > 1000 and (tmp_path / "kl.png").stat().st_size > 1000
     with pytest.raises(FileNotFoundError, match="seeds"):
         write_report(tmp_path, seeds=[0, 1, 2, 3])
+
+
+def test_readme_block_replaces_only_the_marked_section(tmp_path):
+    from autodrive_p3.evaluation.report_reproduction import README_BEGIN, README_END, readme_block, update_readme
+
+    summary = summarize(_runs(), n_boot=50)
+    summary["goals"] = goals(summary)
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# T\nintro\n{README_BEGIN}\nold table\n{README_END}\nafter\n")
+    update_readme(readme, readme_block(summary, "python -m flows.reproduce --seeds 0 1 2"))
+    text = readme.read_text()
+    assert text.startswith("# T\nintro\n") and text.endswith("after\n") and "old table" not in text
+    assert "| grpo/p3 | 0.815 [" in text and "seeds [0, 1, 2]" in text
+    assert "SFT ST-P3 L2 avg below the ego-status MLP's" in text  # a missed goal is listed
+    readme.write_text("no markers")
+    with pytest.raises(ValueError, match="markers"):
+        update_readme(readme, "x")
