@@ -1,8 +1,16 @@
 """Experiment tracking behind a four-method interface, with an MLflow and a null implementation.
 
 Stages talk to a :class:`Tracker`; they never import mlflow directly. The default store is a sqlite database inside
-the repository (``tracking.uri`` in params.yaml, resolved against the repository root), so the model registry
-works with no server. ``MLFLOW_TRACKING_URI`` in the environment switches every stage to a tracking server.
+the repository being run (``tracking.uri`` in params.yaml, resolved against :func:`project_root`: the nearest
+folder holding ``dvc.yaml`` from the working directory up, else the working directory; never where the package
+is installed), so the model registry works with no server. ``MLFLOW_TRACKING_URI`` in the environment switches
+every stage to a tracking server. The first creation of a sqlite store is serialised by a file lock beside it
+(two writers migrating a fresh database at once failed with "duplicate column name").
+
+Interrupted runs: a run ended by SIGTERM or Ctrl-C is marked KILLED (an exception: FAILED) and tagged
+``p3.interrupted``; a run left RUNNING by a SIGKILL is found by the next run of the same name on the same host
+(its process is gone) and marked KILLED. Those predecessors are tagged ``p3.resumed_by`` with the new run's id,
+and, once it finishes, ``p3.finished_run_id``.
 
 Every run records the resolved params (flattened), the git commit and the hash of dvc.lock, so a run in the UI
 points back at exactly what produced it.
@@ -15,15 +23,23 @@ Example:
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
+import signal
+import socket
 import subprocess
+import threading
 from pathlib import Path
 from typing import Any, Protocol
 
 from autodrive_p3.config import TrackingConfig, flatten
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
+
+def project_root(start: str | Path | None = None) -> Path:
+    """The repository being run: the nearest folder holding ``dvc.yaml`` from ``start`` (cwd) up, else ``start``."""
+    here = Path(start or Path.cwd()).resolve()
+    return next((d for d in (here, *here.parents) if (d / "dvc.yaml").is_file()), here)
 
 
 class Tracker(Protocol):
@@ -54,15 +70,47 @@ class NullTracker:
         pass
 
 
-def resolve_uri(uri: str, root: Path = REPO_ROOT) -> str:
-    """The environment wins; a relative ``sqlite:///`` path is taken relative to the repository root."""
+def resolve_uri(uri: str, root: Path | None = None) -> str:
+    """The environment wins; a relative ``sqlite:///`` path is taken relative to ``root`` (:func:`project_root`)."""
     uri = os.environ.get("MLFLOW_TRACKING_URI", uri)
     prefix = "sqlite:///"
     if uri.startswith(prefix) and not uri[len(prefix) :].startswith("/"):
-        db = (root / uri[len(prefix) :]).resolve()
+        db = ((root or project_root()) / uri[len(prefix) :]).resolve()
         db.parent.mkdir(parents=True, exist_ok=True)
         return prefix + str(db)
     return uri
+
+
+@contextlib.contextmanager
+def store_lock(uri: str):
+    """An exclusive file lock beside a sqlite store (``<db>.lock``) while it may be created; no-op otherwise."""
+    if not uri.startswith("sqlite:///"):
+        yield
+        return
+    import fcntl
+
+    lock = Path(uri[len("sqlite:///") :]).with_suffix(".lock")
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    with lock.open("a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+class _Terminated(BaseException):  # noqa: N818 - like KeyboardInterrupt: not an Exception, so nothing swallows it
+    """SIGTERM arrived: unwinds the stage so its run is marked KILLED."""
 
 
 class MlflowTracker:
@@ -74,18 +122,51 @@ class MlflowTracker:
         self._mlflow = mlflow
         self.uri = resolve_uri(cfg.uri)
         mlflow.set_tracking_uri(self.uri)
-        self.client = mlflow.MlflowClient(self.uri)
-        experiment = self.client.get_experiment_by_name(cfg.experiment)
-        if experiment is None:
-            # The artifact root sits beside the sqlite file; a server configures its own.
-            artifact_root = None
-            if self.uri.startswith("sqlite:///"):
-                artifact_root = Path(self.uri[len("sqlite:///") :]).parent.joinpath("artifacts").as_uri()
-            experiment_id = self.client.create_experiment(cfg.experiment, artifact_location=artifact_root)
-        else:
-            experiment_id = experiment.experiment_id
-        self.run = self.client.create_run(experiment_id, run_name=run_name, tags={**provenance(), **(tags or {})})
+        with store_lock(self.uri):  # the first client of a fresh sqlite store creates its tables
+            self.client = mlflow.MlflowClient(self.uri)
+            experiment = self.client.get_experiment_by_name(cfg.experiment)
+            if experiment is None:
+                # The artifact root sits beside the sqlite file; a server configures its own.
+                artifact_root = None
+                if self.uri.startswith("sqlite:///"):
+                    artifact_root = Path(self.uri[len("sqlite:///") :]).parent.joinpath("artifacts").as_uri()
+                experiment_id = self.client.create_experiment(cfg.experiment, artifact_location=artifact_root)
+            else:
+                experiment_id = experiment.experiment_id
+        here = {"p3.host": socket.gethostname(), "p3.pid": str(os.getpid())}
+        self.predecessors = self._interrupted(experiment_id, run_name, here["p3.host"])
+        self.run = self.client.create_run(
+            experiment_id, run_name=run_name, tags={**provenance(), **here, **(tags or {})}
+        )
         self.run_id = self.run.info.run_id
+        for run_id in self.predecessors[:1]:  # the newest attempt before this one; older ones point at it
+            self.client.set_tag(run_id, "p3.resumed_by", self.run_id)
+        if self.predecessors:
+            self.client.set_tag(self.run_id, "p3.resumes", ",".join(self.predecessors))
+        self._closed = False
+        self._previous_handler = None
+
+    def _interrupted(self, experiment_id: str, run_name: str, host: str) -> list[str]:
+        """Attempts of ``run_name`` since its last finished one: KILLED / FAILED ones tagged ``p3.interrupted``, and
+        RUNNING ones whose process on this host is gone (a SIGKILL), which are marked KILLED here."""
+        out = []
+        runs = self.client.search_runs(
+            [experiment_id], f"attributes.run_name = '{run_name}'", max_results=50, order_by=["start_time DESC"]
+        )
+        for run in runs:
+            tags = run.data.tags
+            if run.info.status == "FINISHED" or "p3.finished_run_id" in tags:
+                break  # attempts before a finished one were linked when it finished
+            if run.info.status == "RUNNING":
+                pid = tags.get("p3.pid")
+                if tags.get("p3.host") != host or (pid is not None and _alive(int(pid))):
+                    continue  # another machine's run, or one still going
+                self.client.set_tag(run.info.run_id, "p3.interrupted", "stale: process gone")
+                self.client.set_terminated(run.info.run_id, "KILLED")
+                out.append(run.info.run_id)
+            elif "p3.interrupted" in tags:
+                out.append(run.info.run_id)
+        return out
 
     def log_params(self, params: dict[str, Any]) -> None:
         from mlflow.entities import Param
@@ -114,13 +195,37 @@ class MlflowTracker:
             self.client.log_artifact(self.run_id, str(path), artifact_path)
 
     def close(self, status: str = "FINISHED") -> None:
+        if self._closed:
+            return
+        self._closed = True
         self.client.set_terminated(self.run_id, status)
+        if status == "FINISHED":
+            for run_id in self.predecessors:
+                self.client.set_tag(run_id, "p3.finished_run_id", self.run_id)
 
     def __enter__(self) -> MlflowTracker:
+        # SIGTERM (dvc, Prefect, a scheduler) unwinds the stage like Ctrl-C, so __exit__ records the run KILLED.
+        if threading.current_thread() is threading.main_thread():
+            self._previous_handler = signal.getsignal(signal.SIGTERM)
+
+            def on_term(signum, frame):
+                raise _Terminated(f"signal {signum}")
+
+            signal.signal(signal.SIGTERM, on_term)
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
-        self.close("FAILED" if exc_type else "FINISHED")
+        if self._previous_handler is not None:
+            signal.signal(signal.SIGTERM, self._previous_handler)
+        if exc_type is None:
+            self.close("FINISHED")
+            return
+        interrupted = issubclass(exc_type, _Terminated | KeyboardInterrupt | SystemExit)
+        if interrupted:
+            self.client.set_tag(self.run_id, "p3.interrupted", exc_type.__name__)
+        self.close("KILLED" if interrupted else "FAILED")
+        if exc_type is _Terminated:
+            raise SystemExit(143)  # the conventional exit status of a SIGTERMed process
 
     # ---- model registry --------------------------------------------------------------------------------------
     def register_model(self, name: str, artifact_path: str) -> str:
@@ -143,8 +248,9 @@ class MlflowTracker:
         return str(self.client.get_model_version_by_alias(name, alias).version)
 
 
-def provenance(root: Path = REPO_ROOT) -> dict[str, str]:
+def provenance(root: Path | None = None) -> dict[str, str]:
     """The git commit (with a ``-dirty`` suffix for uncommitted changes) and the sha256 of dvc.lock."""
+    root = root or project_root()
     tags = {"git_commit": "unknown", "dvc_lock_sha256": "none"}
     try:
         commit = subprocess.run(

@@ -6,7 +6,7 @@ import mlflow
 import pytest
 
 from autodrive_p3.config import TrackingConfig
-from autodrive_p3.tracking import MlflowTracker, NullTracker, provenance, resolve_uri
+from autodrive_p3.tracking import MlflowTracker, NullTracker, project_root, provenance, resolve_uri
 
 
 @pytest.fixture
@@ -75,3 +75,63 @@ def test_write_metrics_is_atomic_and_sorted(tmp_path):
     assert path.read_text() == '{\n  "a": 2.0,\n  "b": 1.0\n}\n'
     write_metrics(path, {"a": 3.0})  # replaces, leaves no temp file beside it
     assert path.read_text() == '{\n  "a": 3.0\n}\n' and [p.name for p in path.parent.iterdir()] == ["metrics.json"]
+
+
+def test_sigterm_marks_the_run_killed(cfg):
+    import os
+    import signal
+
+    with pytest.raises(SystemExit) as exit_, MlflowTracker(cfg, "term") as t:
+        os.kill(os.getpid(), signal.SIGTERM)
+    assert exit_.value.code == 143
+    run = mlflow.MlflowClient(cfg.uri).get_run(t.run_id)
+    assert run.info.status == "KILLED" and run.data.tags["p3.interrupted"] == "_Terminated"
+    assert signal.getsignal(signal.SIGTERM) is not None  # the previous handler is back
+
+
+def test_a_sigkilled_run_is_marked_killed_and_linked_by_the_next_attempt(cfg):
+    import subprocess
+
+    client = mlflow.MlflowClient(cfg.uri)
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    stale = MlflowTracker(cfg, "sft")  # never closed: what SIGKILL leaves behind
+    client.set_tag(stale.run_id, "p3.pid", str(dead.pid))
+    alive = MlflowTracker(cfg, "grpo-p3")  # another stage, still going: left alone
+    with MlflowTracker(cfg, "sft") as t:
+        assert client.get_run(stale.run_id).info.status == "KILLED"
+    assert client.get_run(alive.run_id).info.status == "RUNNING"
+    tags = client.get_run(stale.run_id).data.tags
+    assert tags["p3.resumed_by"] == tags["p3.finished_run_id"] == t.run_id
+    assert client.get_run(t.run_id).data.tags["p3.resumes"] == stale.run_id
+    with MlflowTracker(cfg, "sft") as again:  # a finished run ends the chain: nothing to link
+        assert again.predecessors == []
+
+
+def test_store_is_found_from_the_repository_being_run(tmp_path, monkeypatch):
+    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
+    (tmp_path / "dvc.yaml").write_text("stages: {}\n")
+    (tmp_path / "reports" / "sft").mkdir(parents=True)
+    monkeypatch.chdir(tmp_path / "reports" / "sft")  # a stage run from a sub-folder of the repository
+    assert project_root() == tmp_path
+    assert resolve_uri("sqlite:///mlruns/x.db") == f"sqlite:///{tmp_path}/mlruns/x.db"
+    outside = tmp_path.parent / f"{tmp_path.name}-no-dvc"
+    outside.mkdir()
+    monkeypatch.chdir(outside)
+    assert resolve_uri("sqlite:///mlruns/x.db") == f"sqlite:///{outside}/mlruns/x.db"  # cwd, not site-packages
+
+
+def test_two_first_writers_on_a_fresh_store_both_succeed(tmp_path, monkeypatch):
+    import subprocess
+    import sys
+
+    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
+    code = (
+        "import sys; from autodrive_p3.config import TrackingConfig; from autodrive_p3.tracking import MlflowTracker\n"
+        f"cfg = TrackingConfig(uri='sqlite:///{tmp_path}/fresh.db', experiment='e', registered_model='m')\n"
+        "with MlflowTracker(cfg, sys.argv[1]) as t: t.log_metrics({'x': 1.0})\n"
+    )
+    procs = [subprocess.Popen([sys.executable, "-c", code, f"w{i}"], stderr=subprocess.PIPE) for i in range(3)]
+    errors = [p.communicate()[1].decode() for p in procs]
+    assert [p.returncode for p in procs] == [0, 0, 0], [e[-300:] for e in errors]
+    assert len(mlflow.MlflowClient(f"sqlite:///{tmp_path}/fresh.db").search_runs(["1"])) == 3
