@@ -24,17 +24,27 @@ import contextlib
 import csv
 import json
 import os
-import shutil
 import sys
 import time
 from pathlib import Path
 
 from datasets import Dataset
+from transformers import TrainerState
 
 from autodrive_p3.config import Params, load_params, to_dict
 from autodrive_p3.tracking import NullTracker, start_run, write_metrics
-from autodrive_p3.training.grpo import CollapseDetector, CurveCallback, build_grpo_trainer, grpo_rows, params_rewards
-from autodrive_p3.training.sft import fingerprint, resume_point
+from autodrive_p3.training.grpo import (
+    CollapseDetector,
+    CurveCallback,
+    build_grpo_trainer,
+    curve_row,
+    grpo_args,
+    grpo_rows,
+    params_rewards,
+)
+from autodrive_p3.training.publish import publish_model
+from autodrive_p3.training.resume import fingerprint, last_step, log_history, resume_point
+from autodrive_p3.training.settings import checked_args
 
 
 def _samples(params: Params, split: str, limit: int) -> list:
@@ -67,6 +77,10 @@ def _held_out(trainer, prefix: str) -> dict[str, float]:
     return out
 
 
+def _mean(xs: list[float]) -> float:
+    return sum(xs) / len(xs) if xs else 0.0
+
+
 def metrics_step(checkpoint: str) -> int:
     return int(checkpoint.rsplit("-", 1)[1])
 
@@ -85,6 +99,16 @@ def main(params: Params, variant: str | None = None) -> dict[str, float]:
     if not train:
         raise ValueError(f"no train samples for {list(cfg.sources)} in {common.data_dir}/p3 ({cfg.mode} mode)")
     funcs, weights = params_rewards(params, _metric_cases(params))
+    # Every setting is checked before a checkpoint is deleted or a step trained (a derived completion budget is
+    # only known with the model's tokenizer; any positive stand-in checks the rest).
+    section = "grpo.trainer" if variant == cfg.variant else f"grpo.trainer (+ grpo.variants.{variant}.trainer)"
+    args = checked_args(
+        lambda: grpo_args(params, variant, ckpt, [1.0] * len(funcs), completion_budget=1),
+        section,
+        v["trainer"],
+        len(train) * v["trainer"].get("num_generations", 8),
+        int(os.environ.get("WORLD_SIZE", "1")),
+    )
     # A checkpoint is resumed only if it was trained from the same inputs (a sweep point starts afresh).
     files = sorted((f.name, f.stat().st_size, f.stat().st_mtime_ns) for f in sft.glob("*.safetensors"))
     extra = {"variant": v, "rewards": to_dict(params.rewards), "mode": cfg.mode, "seed": common.seed, "sft": files}
@@ -117,15 +141,21 @@ def main(params: Params, variant: str | None = None) -> dict[str, float]:
         else:
             before = _held_out(trainer, "before")
             before_file.write_text(json.dumps(before))
-        result = trainer.train(resume_from_checkpoint=resume)
+        if resume and 0 < args.max_steps <= last_step(resume):
+            # Resumed at the final checkpoint: nothing is left to train (the loop would have run one more step).
+            trainer._load_from_checkpoint(resume)
+            trainer.state = TrainerState.load_from_json(str(Path(resume) / "trainer_state.json"))
+        else:
+            trainer.train(resume_from_checkpoint=resume)
         after = _held_out(trainer, "after")
-        rows = curves.rows
-        if resume and (report / "curve.csv").is_file():  # keep the curve of the steps before the resume point
-            with (report / "curve.csv").open() as f:
-                done = [{k: float(x) for k, x in r.items() if x != ""} for r in csv.DictReader(f)]
-            rows = [r for r in done if r["step"] <= metrics_step(resume)] + rows
+        # The whole curve: the trainer state restored from the checkpoint holds the steps before the resume.
+        rows, detector = [], CollapseDetector(cfg.collapse_kl, cfg.collapse_drop)  # replayed over the whole run
+        for entry in log_history(trainer):
+            row = curve_row(entry, [f.__name__ for f in funcs])
+            if "reward/total" in row:
+                rows.append({"step": entry["step"], **row, "collapsed": float(detector.update(entry["step"], row))})
         metrics = {
-            "train_loss": float(result.training_loss),
+            "train_loss": _mean([r["loss"] for r in rows if "loss" in r]),  # the whole run, across resumes
             "steps": float(trainer.state.global_step),
             "resumed_from_step": float(metrics_step(resume)) if resume else 0.0,
             "samples": float(len(train)),
@@ -138,14 +168,8 @@ def main(params: Params, variant: str | None = None) -> dict[str, float]:
             **after,
             "seconds": time.perf_counter() - t0,
         }
+        publish_model(trainer, trainer.processing_class, out)
         if main_process:
-            tmp = out.with_name(out.name + ".tmp")
-            shutil.rmtree(tmp, ignore_errors=True)
-            trainer.save_model(str(tmp))
-            trainer.processing_class.save_pretrained(tmp)
-            (tmp / "training_args.bin").unlink(missing_ok=True)  # a pickle: model folders hold safetensors only
-            shutil.rmtree(out, ignore_errors=True)
-            tmp.rename(out)  # the folder appears whole or not at all
             report.mkdir(parents=True, exist_ok=True)
             keys = sorted({k for r in rows for k in r} - {"step"})
             with (report / "curve.csv").open("w", newline="") as f:

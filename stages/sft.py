@@ -24,14 +24,10 @@ from autodrive_p3.config import Params, load_params, to_dict
 from autodrive_p3.data.sources import read_split
 from autodrive_p3.policy.model import load_policy
 from autodrive_p3.tracking import NullTracker, start_run, write_metrics
-from autodrive_p3.training.sft import (
-    TrackerCallback,
-    build_trainer,
-    fingerprint,
-    resume_point,
-    save_final,
-    text_warmup,
-)
+from autodrive_p3.training.publish import publish_model
+from autodrive_p3.training.resume import fingerprint, log_history, resume_point
+from autodrive_p3.training.settings import checked_args
+from autodrive_p3.training.sft import TrackerCallback, build_trainer, last_warmup_history, sft_args, text_warmup
 
 
 def _mean(xs: list[float]) -> float:
@@ -50,20 +46,25 @@ def main(params: Params) -> dict[str, float]:
     ]
     if not samples:
         raise ValueError(f"no train samples for {list(cfg.sources)} in {common.data_dir}/p3 ({cfg.mode} mode)")
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    # Every setting is checked before a checkpoint is deleted or a step trained.
+    args = checked_args(
+        lambda: sft_args(cfg.trainer, ckpt, common.seed), "sft.trainer", cfg.trainer, len(samples), world
+    )
+    if cfg.text_warmup.steps and world > 1:
+        raise ValueError(
+            "params.yaml: sft.text_warmup.steps must be 0 under a multi-process launch (tiny default only)"
+        )
     model, processor = load_policy(base)
     model.train()
     main_process = int(os.environ.get("RANK", "0")) == 0
     extra = {"mode": cfg.mode, "seed": common.seed, "text_warmup": to_dict(cfg.text_warmup)}
     resume = resume_point(ckpt, fingerprint(cfg.trainer, samples, base, extra))
-    if cfg.text_warmup.steps and int(os.environ.get("WORLD_SIZE", "1")) > 1:
-        raise ValueError(
-            "params.yaml: sft.text_warmup.steps must be 0 under a multi-process launch (tiny default only)"
-        )
 
     logged = {"sft": to_dict(cfg), "model": to_dict(params.model), "common": to_dict(common)}
     run = start_run(params.tracking, "sft", logged) if main_process else contextlib.nullcontext(NullTracker())
     with run as tracker:
-        warm = []
+        warm = last_warmup_history(ckpt) if resume else []  # the metrics of the warm-up a checkpoint follows
         if cfg.text_warmup.steps and resume is None:  # a checkpoint already holds the warmed-up weights
             t1 = time.perf_counter()
 
@@ -72,18 +73,30 @@ def main(params: Params) -> dict[str, float]:
                 if step % 50 == 0 or step == cfg.text_warmup.steps:
                     print(f"text warm-up {step}/{cfg.text_warmup.steps}: loss {row['loss']:.3f}", flush=True)
 
-            warm = text_warmup(model, processor, samples, cfg.text_warmup, cfg.mode, common.seed, on_step=log_step)
+            warm = text_warmup(
+                model,
+                processor,
+                samples,
+                cfg.text_warmup,
+                cfg.mode,
+                common.seed,
+                on_step=log_step,
+                ckpt_dir=ckpt,  # warmup-<step>/ beside the trainer's checkpoints: a killed warm-up resumes
+                save_steps=args.save_steps if args.save_strategy == "steps" else 0,
+            )
             warm_s = time.perf_counter() - t1
         callback = TrackerCallback(tracker)
         trainer = build_trainer(
             model, processor, samples, cfg.trainer, ckpt, cfg.mode, common.seed, callbacks=[callback]
         )
-        result = trainer.train(resume_from_checkpoint=resume)
-        save_final(trainer, processor, out)
-        losses = [h["loss"] for h in callback.history if "loss" in h]
+        trainer.train(resume_from_checkpoint=resume)
+        publish_model(trainer, processor, out)
+        # The whole curve: the trainer state restored from the checkpoint holds the steps before the resume.
+        history = [h for h in log_history(trainer) if "loss" in h]
+        losses = [h["loss"] for h in history]
         k = max(1, len(losses) // 5)  # first / last fifth of the logged steps
         metrics = {
-            "train_loss": float(result.training_loss),
+            "train_loss": _mean(losses),  # the whole run, across resumes
             "loss_first": _mean(losses[:k]),
             "loss_last": _mean(losses[-k:]),
             "steps": float(trainer.state.global_step),
@@ -97,17 +110,17 @@ def main(params: Params) -> dict[str, float]:
                 "warmup_steps": float(len(warm)),
                 "warmup_loss_first": _mean([h["loss"] for h in warm[:k]]),
                 "warmup_loss_last": _mean([h["loss"] for h in warm[-k:]]),
-                "warmup_seconds": warm_s,
             }
+            if resume is None:  # the time of an earlier attempt's warm-up is not known
+                metrics["warmup_seconds"] = warm_s
         if main_process:
             report = Path(common.reports_dir) / "sft"
             report.mkdir(parents=True, exist_ok=True)
             with (report / "curve.csv").open("w", newline="") as f:
                 w = csv.writer(f)
                 w.writerow(["step", "loss", "learning_rate"])
-                for h in callback.history:
-                    if "loss" in h:
-                        w.writerow([h["step"], h["loss"], h.get("learning_rate", "")])
+                for h in history:
+                    w.writerow([h["step"], h["loss"], h.get("learning_rate", "")])
             tracker.log_metrics({f"final/{k}": v for k, v in metrics.items()})
             tracker.log_artifact(out, "model")
             if cfg.register:

@@ -36,3 +36,22 @@ def test_sft_stage(tmp_path, monkeypatch):
     assert run.data.params["sft.mode"] == "fast"
     version = client.get_model_version(params.tracking.registered_model, str(int(metrics["registered_version"])))
     assert version.run_id == run.info.run_id
+
+
+def test_a_bad_setting_fails_before_the_checkpoints_are_touched(tmp_path, monkeypatch):
+    import pytest
+
+    from autodrive_p3.training.settings import SettingsError
+
+    params = tmp_params(tmp_path, monkeypatch)
+    write_fixture(tmp_path, n_train=1, n_test=1)
+    ckpt = tmp_path / "models" / "sft-checkpoints" / "checkpoint-150"
+    ckpt.mkdir(parents=True)
+    for bad in ({"learnin_rate": 1e-3}, {"learning_rate": -1.0}, {"num_train_epochs": -6}):
+        broken = dataclasses.replace(
+            params, sft=dataclasses.replace(params.sft, trainer={**params.sft.trainer, **bad})
+        )
+        with pytest.raises(SettingsError, match=rf"params.yaml: sft.trainer.{next(iter(bad))}"):
+            sft.main(broken)  # no base model here: it fails before loading one, and before any warm-up
+        assert ckpt.is_dir()  # the checkpoints survive
+    assert not (tmp_path / "reports" / "sft" / "metrics.json").exists()

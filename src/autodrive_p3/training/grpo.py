@@ -43,6 +43,7 @@ from transformers import TrainerCallback
 
 from autodrive_p3.config import Params
 from autodrive_p3.data.prompts import messages, video_kwargs
+from autodrive_p3.training.resume import ExactResumeMixin
 
 
 class GRPODataError(ValueError):
@@ -82,7 +83,7 @@ class _WithInputs:
         return self.model(**kwargs, **self.extra)
 
 
-class VideoGRPOTrainer(trl.GRPOTrainer):
+class VideoGRPOTrainer(ExactResumeMixin, trl.GRPOTrainer):
     """``trl.GRPOTrainer`` whose prompts carry a driving clip as a video part (see the module docstring)."""
 
     def __init__(self, *args: Any, frames_root: str | Path = ".", **kwargs: Any) -> None:

@@ -13,14 +13,15 @@ minutes; a pretrained Qwen2.5-VL-3B already writes JSON. :func:`text_warmup` fir
 language model on the same train samples with the video left out (the prompt text, loss on the answer only), a
 step at a fraction of an SFT step's cost; SFT then starts from a model that writes the format.
 
-Resuming: checkpoints go to ``<models_dir>/sft-checkpoints`` with a fingerprint of what was trained (the params,
-the training sample ids, the base model's config); a rerun with the same fingerprint continues from the last
-checkpoint, a changed one starts afresh.
+Resuming (``training.resume``): checkpoints go to ``<models_dir>/sft-checkpoints`` with a fingerprint of what was
+trained (the params, the training sample ids, the base model's config); a rerun with the same fingerprint continues
+from the last checkpoint with its weights loaded strictly, a changed one starts afresh. The warm-up checkpoints
+itself too (``warmup-<step>/`` beside the trainer's ``checkpoint-<step>/``: weights, AdamW state, both RNG states,
+the batch order and the loss history), so a run killed during the warm-up resumes it bit-identically.
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import random
@@ -29,10 +30,12 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from safetensors.torch import load_model, save_model
 from transformers import TrainerCallback
-from transformers.trainer_utils import get_last_checkpoint
+from trl import SFTTrainer
 
 from autodrive_p3.data.prompts import Mode, encode, messages, target_text
+from autodrive_p3.training.resume import ExactResumeMixin
 from autodrive_p3.types import Sample
 
 IGNORE = -100
@@ -99,12 +102,53 @@ def text_example(processor, sample: Sample, mode: Mode) -> tuple[list[int], list
     return ids, answer_labels(tok, ids, sample, mode)
 
 
-def text_warmup(model, processor, samples: list[Sample], cfg, mode: Mode, seed: int, on_step=None) -> list[dict]:
+def _save_warmup(ckpt_dir: Path, step: int, model, opt, rng: random.Random, order: list, history: list) -> None:
+    """``ckpt_dir/warmup-<step>/`` written whole (tmp + rename), then the older warm-up checkpoints removed."""
+    final = ckpt_dir / f"warmup-{step}"
+    tmp = ckpt_dir / f".warmup-{step}.tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    save_model(model, str(tmp / "model.safetensors"))  # handles tied weights
+    torch.save({"optimizer": opt.state_dict(), "torch_rng": torch.get_rng_state()}, tmp / "optimizer.pt")
+    state = {"step": step, "python_rng": rng.getstate(), "order": order, "history": history}
+    (tmp / "state.json").write_text(json.dumps(state))
+    shutil.rmtree(final, ignore_errors=True)
+    tmp.rename(final)
+    for old in ckpt_dir.glob("warmup-*"):
+        if old != final:
+            shutil.rmtree(old, ignore_errors=True)
+
+
+def last_warmup(ckpt_dir: Path | None) -> Path | None:
+    """The newest ``warmup-<step>`` folder in ``ckpt_dir``, or None."""
+    found = sorted(ckpt_dir.glob("warmup-*"), key=lambda p: int(p.name.split("-")[1])) if ckpt_dir else []
+    return found[-1] if found else None
+
+
+def last_warmup_history(ckpt_dir: Path) -> list[dict]:
+    """The per-step history saved with the newest warm-up checkpoint ([] without one)."""
+    found = last_warmup(ckpt_dir)
+    return json.loads((found / "state.json").read_text())["history"] if found else []
+
+
+def text_warmup(
+    model,
+    processor,
+    samples: list[Sample],
+    cfg,
+    mode: Mode,
+    seed: int,
+    on_step=None,
+    ckpt_dir: Path | None = None,
+    save_steps: int = 0,
+) -> list[dict]:
     """``cfg.steps`` AdamW steps of text-only language modelling on ``samples`` (see the module docstring).
 
     Batches of ``cfg.batch_size`` are drawn epoch by epoch from a seeded shuffle; the learning rate warms up
     linearly over the first 5 % of the steps, then decays to 0 on a cosine. ``on_step(step, row)`` gets every step's
-    ``{"loss", "learning_rate"}``. Returns the per-step history.
+    ``{"loss", "learning_rate"}``. With ``ckpt_dir`` and ``save_steps`` > 0 the state is saved every ``save_steps``
+    steps and at the end, and a ``warmup-<step>`` folder found there is resumed (bit-identically on CPU).
+    Returns the per-step history (resumed steps included).
     """
     examples = [text_example(processor, s, mode) for s in samples]
     pad = processor.tokenizer.pad_token_id
@@ -121,8 +165,19 @@ def text_warmup(model, processor, samples: list[Sample], cfg, mode: Mode, seed: 
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.learning_rate, weight_decay=0.0)
     model.train()
     order: list[int] = []
-    history = []
-    for step in range(cfg.steps):
+    history: list[dict] = []
+    start = 0
+    found = last_warmup(ckpt_dir)
+    if found is not None:
+        state = json.loads((found / "state.json").read_text())
+        load_model(model, str(found / "model.safetensors"), device=str(device))
+        extra = torch.load(found / "optimizer.pt", weights_only=True)
+        opt.load_state_dict(extra["optimizer"])
+        torch.set_rng_state(extra["torch_rng"])
+        version, internal, gauss = state["python_rng"]
+        rng.setstate((version, tuple(internal), gauss))
+        start, order, history = state["step"], state["order"], state["history"]
+    for step in range(start, cfg.steps):
         while len(order) < cfg.batch_size:  # the next epoch's shuffle follows the rest of this one
             order += rng.sample(range(len(examples)), len(examples))
         batch, order = [examples[i] for i in order[: cfg.batch_size]], order[cfg.batch_size :]
@@ -139,6 +194,8 @@ def text_warmup(model, processor, samples: list[Sample], cfg, mode: Mode, seed: 
         opt.zero_grad(set_to_none=True)
         row = {"loss": float(loss.detach()), "learning_rate": lr_at(step)}
         history.append({"step": step + 1, **row})
+        if ckpt_dir is not None and save_steps > 0 and ((step + 1) % save_steps == 0 or step + 1 == cfg.steps):
+            _save_warmup(ckpt_dir, step + 1, model, opt, rng, order, history)
         if on_step is not None:
             on_step(step + 1, row)
     return history
@@ -158,26 +215,22 @@ class TrackerCallback(TrainerCallback):
             self.tracker.log_metrics(scalars, step=state.global_step)
 
 
-def fingerprint(trainer_cfg: dict[str, Any], samples: list[Sample], model_dir: str | Path, extra: dict) -> str:
-    """What a checkpoint was trained from; a checkpoint is only resumed under the same fingerprint."""
-    config = json.loads((Path(model_dir) / "config.json").read_text())
-    blob = json.dumps(
-        {"trainer": trainer_cfg, "samples": [s.sample_id for s in samples], "model": config, **extra},
-        sort_keys=True,
-        default=str,
+class P3SFTTrainer(ExactResumeMixin, SFTTrainer):
+    """``trl.SFTTrainer`` whose resume loads the checkpoint's weights strictly (``training.resume``)."""
+
+
+def sft_args(trainer_cfg: dict[str, Any], output_dir: str | Path, seed: int):
+    """``trl.SFTConfig`` from ``sft.trainer`` plus the settings the stage fixes (TRL's own checks run here)."""
+    from trl import SFTConfig
+
+    return SFTConfig(
+        output_dir=str(output_dir),
+        seed=seed,
+        remove_unused_columns=False,  # the collator needs the raw sample columns
+        dataset_kwargs={"skip_prepare_dataset": True},  # batches are built on the fly from frames
+        report_to=[],  # curves go to our tracker (TrackerCallback), one MLflow run per stage
+        **trainer_cfg,
     )
-    return hashlib.sha256(blob.encode()).hexdigest()
-
-
-def resume_point(ckpt_dir: Path, print_: str) -> str | None:
-    """The last checkpoint in ``ckpt_dir`` if its fingerprint file matches ``print_``, else None (dir reset)."""
-    stamp = ckpt_dir / "fingerprint.txt"
-    if ckpt_dir.is_dir() and stamp.is_file() and stamp.read_text().strip() == print_:
-        return get_last_checkpoint(str(ckpt_dir))
-    shutil.rmtree(ckpt_dir, ignore_errors=True)
-    ckpt_dir.mkdir(parents=True)
-    stamp.write_text(print_ + "\n")
-    return None
 
 
 def build_trainer(
@@ -193,18 +246,10 @@ def build_trainer(
 ):
     """An ``SFTTrainer`` over ``samples`` with :class:`P3Collator`; ``trainer_cfg`` fills ``trl.SFTConfig``."""
     from datasets import Dataset
-    from trl import SFTConfig, SFTTrainer
 
-    args = SFTConfig(
-        output_dir=str(output_dir),
-        seed=seed,
-        remove_unused_columns=False,  # the collator needs the raw sample columns
-        dataset_kwargs={"skip_prepare_dataset": True},  # batches are built on the fly from frames
-        report_to=[],  # curves go to our tracker (TrackerCallback), one MLflow run per stage
-        **trainer_cfg,
-    )
+    args = sft_args(trainer_cfg, output_dir, seed)
     dataset = Dataset.from_list([s.to_row() for s in samples])
-    return SFTTrainer(
+    return P3SFTTrainer(
         model=model,
         args=args,
         train_dataset=dataset,
@@ -212,16 +257,3 @@ def build_trainer(
         data_collator=P3Collator(processor, mode, root),
         callbacks=callbacks or [],
     )
-
-
-def save_final(trainer, processor, out_dir: str | Path) -> Path:
-    """The trained model as an ordinary policy folder (safetensors + processor), written then swapped in."""
-    out = Path(out_dir)
-    tmp = out.with_name(f".{out.name}.tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
-    trainer.save_model(str(tmp))
-    processor.save_pretrained(str(tmp))
-    trainer.model.generation_config.save_pretrained(str(tmp))
-    shutil.rmtree(out, ignore_errors=True)
-    tmp.rename(out)
-    return out

@@ -10,12 +10,11 @@ from autodrive_p3.config import TextWarmupConfig, load_params
 from autodrive_p3.data.prompts import MODES, prompt_text, target_text
 from autodrive_p3.policy.model import load_policy
 from autodrive_p3.policy.tiny import save_tiny
+from autodrive_p3.training.resume import fingerprint, resume_point
 from autodrive_p3.training.sft import (
     IGNORE,
     P3Collator,
     build_trainer,
-    fingerprint,
-    resume_point,
     text_example,
     text_warmup,
 )
@@ -76,6 +75,31 @@ def test_text_warmup_lowers_the_answer_loss_deterministically(world):
     assert runs[0] == runs[1]  # same seed, same batches and losses
 
 
+class _Stop(Exception):
+    pass
+
+
+def test_text_warmup_killed_and_resumed_is_bit_identical(world, tmp_path):
+    root, samples, base = world
+    cfg = TextWarmupConfig(steps=5, batch_size=3, learning_rate=3e-3)
+    model, processor = load_policy(base)
+    full = text_warmup(model, processor, samples, cfg, "fast", seed=0)
+    expected = {n: p.detach().clone() for n, p in model.named_parameters()}
+
+    def die_at_3(step, row):
+        if step == 3:
+            raise _Stop
+
+    model, processor = load_policy(base)
+    with pytest.raises(_Stop):  # killed at step 3; the checkpoint of step 2 survives
+        text_warmup(model, processor, samples, cfg, "fast", seed=0, on_step=die_at_3, ckpt_dir=tmp_path, save_steps=2)
+    assert sorted(p.name for p in tmp_path.glob("warmup-*")) == ["warmup-2"]
+    model, processor = load_policy(base)
+    resumed = text_warmup(model, processor, samples, cfg, "fast", seed=0, ckpt_dir=tmp_path, save_steps=2)
+    assert resumed == full  # the whole history, the resumed steps included
+    assert all(torch.equal(expected[n], p.detach()) for n, p in model.named_parameters())
+
+
 def test_two_steps_change_the_parameters(world, tmp_path):
     root, samples, base = world
     model, processor = load_policy(base)
@@ -97,7 +121,10 @@ class _Crash(TrainerCallback):
 
 def test_interrupted_run_resumes_from_last_checkpoint(world, tmp_path):
     root, samples, base = world
-    cfg = trainer_cfg(save_steps=1)
+    cfg = trainer_cfg(save_steps=1, warmup_steps=0)  # a step-1 learning rate of 0 would hide a lost update
+    model, processor = load_policy(base)
+    build_trainer(model, processor, samples, cfg, tmp_path / "full", "fast", 0, root).train()
+    uninterrupted = {n: p.detach().clone() for n, p in model.named_parameters()}
     stamp = fingerprint(cfg, samples, base, {"mode": "fast"})
     ckpt = tmp_path / "ck"
     assert resume_point(ckpt, stamp) is None
@@ -110,5 +137,8 @@ def test_interrupted_run_resumes_from_last_checkpoint(world, tmp_path):
     trainer = build_trainer(model, processor, samples, cfg, ckpt, "fast", 0, root)
     trainer.train(resume_from_checkpoint=resume)
     assert trainer.state.global_step == 2
+    # The checkpoint's weights were loaded (the legacy key names used to leave all but lm_head untrained): the
+    # resumed run ends bit-identical to the uninterrupted one on CPU.
+    assert all(torch.equal(uninterrupted[n], p.detach()) for n, p in model.named_parameters())
     # Another fingerprint (changed params or data) never resumes someone else's checkpoint.
     assert resume_point(ckpt, "other") is None and not list(ckpt.glob("checkpoint-*"))

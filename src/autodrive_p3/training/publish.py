@@ -1,0 +1,40 @@
+"""The one model-folder publisher of every training stage: a trained model becomes an ordinary policy folder.
+
+``save_model`` runs on every rank (under DeepSpeed ZeRO-3 it gathers the sharded weights collectively, so a
+rank-0-only call would hang), into a temporary sibling folder; rank 0 adds the processor, tokenizer and generation
+config, removes anything that is not a safetensors weight file or a plain config / tokenizer file (the Trainer's
+``training_args.bin`` is a pickle: model folders never hold one, DESIGN.md's safe-loading rule), then swaps the
+folder in with one rename, so ``out_dir`` appears whole or not at all.
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+# What a policy folder may hold: weights (safetensors only) and text configs (JSON, the chat template, BPE merges).
+ALLOWED_SUFFIXES = (".safetensors", ".json", ".jinja", ".txt")
+
+
+def publish_model(trainer, processor, out_dir: str | Path) -> Path:
+    """Save ``trainer.model`` + ``processor`` as the policy folder ``out_dir``; returns ``out_dir``."""
+    out = Path(out_dir)
+    tmp = out.with_name(f".{out.name}.tmp")
+    main = trainer.is_world_process_zero()
+    if main:
+        shutil.rmtree(tmp, ignore_errors=True)
+    trainer.accelerator.wait_for_everyone()
+    trainer.save_model(str(tmp))  # every rank: ZeRO-3 gathers; the Trainer writes from the main process only
+    if main:
+        processor.save_pretrained(str(tmp))
+        trainer.model.generation_config.save_pretrained(str(tmp))
+        for f in tmp.iterdir():
+            if f.is_dir():
+                shutil.rmtree(f)
+            elif not f.name.endswith(ALLOWED_SUFFIXES):
+                f.unlink()  # training_args.bin and any other pickle
+        shutil.rmtree(out, ignore_errors=True)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp.rename(out)
+    trainer.accelerator.wait_for_everyone()
+    return out

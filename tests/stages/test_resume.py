@@ -1,0 +1,179 @@
+"""Fault injection: a training stage killed at a random step and rerun ends exactly where an uninterrupted run ends.
+
+The kill is injected where a stage logs a step (``MlflowTracker.log_metrics``): ``Interrupt`` unwinds the stage
+like Ctrl-C / SIGTERM (the run is closed KILLED), a *hard* kill skips every clean-up like SIGKILL (the run stays
+RUNNING, its process gone). The rerun must resume from the last checkpoint with the trained weights (not the
+base ones), finish with bit-identical weights on CPU (same seed, same data order, same RNG states), keep the
+whole curve, and mark / link the interrupted MLflow runs. The step is drawn from ``P3_FAULT_SEED`` (random if
+unset, printed); ``FAULTS`` counts what was injected and survived (the P3-13 figures).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import os
+import random
+import shutil
+import signal
+import subprocess
+
+import mlflow
+import pytest
+from safetensors.torch import load_file
+
+from autodrive_p3.tracking import MlflowTracker
+from stages import base_model
+from tests.factories import tmp_params, write_fixture
+
+pytestmark = pytest.mark.slow  # several short trainings each (about a minute)
+
+SEED = int(os.environ.get("P3_FAULT_SEED", random.randrange(10**6)))
+FAULTS = {"injected": 0, "survived": 0}
+
+
+class Interrupt(KeyboardInterrupt):
+    """The injected kill."""
+
+
+def _dead_pid() -> int:
+    proc = subprocess.Popen(["true"])
+    proc.wait()
+    return proc.pid
+
+
+def _kill_at(m, key: str, step: int, hard: bool) -> None:
+    """Patch (in monkeypatch context ``m``) the tracker to die when ``key`` is logged at ``step``."""
+    log = MlflowTracker.log_metrics
+
+    def dying(self, metrics, step=None, _at=step):
+        if key in metrics and step == _at:
+            FAULTS["injected"] += 1
+            raise Interrupt(f"injected at {key} step {step}")
+        log(self, metrics, step)
+
+    m.setattr(MlflowTracker, "log_metrics", dying)
+    if hard:  # SIGKILL: no __exit__ runs; the run stays RUNNING under a pid that no longer exists
+
+        def no_cleanup(self, *exc):
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+            self.client.set_tag(self.run_id, "p3.pid", str(_dead_pid()))
+
+        m.setattr(MlflowTracker, "__exit__", no_cleanup)
+
+
+def _weights(folder):
+    return load_file(str(folder / "model.safetensors"))
+
+
+def _same_weights(a, b) -> bool:
+    wa, wb = _weights(a), _weights(b)
+    return wa.keys() == wb.keys() and all(bool((wa[k] == wb[k]).all()) for k in wa)
+
+
+def _curve(path):
+    return list(csv.DictReader(path.open()))
+
+
+def _runs(root, name):
+    client = mlflow.MlflowClient(f"sqlite:///{root}/mlflow.db")
+    exps = [e.experiment_id for e in client.search_experiments()]
+    return client.search_runs(exps, f"attributes.run_name = '{name}'", order_by=["start_time ASC"])
+
+
+def _sft_params(tmp_path, monkeypatch):
+    params = tmp_params(tmp_path, monkeypatch)
+    trainer = {**params.sft.trainer, "max_steps": 4, "per_device_train_batch_size": 2, "save_steps": 1}
+    trainer |= {"warmup_steps": 0, "save_total_limit": 3}  # no zero-lr first step that would hide a lost update
+    warm = dataclasses.replace(params.sft.text_warmup, steps=4, batch_size=4)  # saved every save_steps (1)
+    return dataclasses.replace(
+        params, sft=dataclasses.replace(params.sft, trainer=trainer, text_warmup=warm, register=False)
+    )
+
+
+def test_sft_killed_in_warmup_and_in_training_resumes_exactly(tmp_path, monkeypatch):
+    from stages import sft
+
+    rng = random.Random(SEED)
+    warm_kill, sft_kill = rng.randint(1, 4), rng.randint(2, 4)  # SFT: after at least one checkpoint
+    print(f"P3_FAULT_SEED={SEED}: kill at warm-up step {warm_kill} (hard), SFT step {sft_kill} (interrupt)")
+    ref, run = tmp_path / "ref", tmp_path / "run"
+    ref.mkdir()
+    params = _sft_params(ref, monkeypatch)
+    write_fixture(ref, n_train=3, n_test=1)
+    base_model.main(params)
+    shutil.copytree(ref, run)
+    expected = sft.main(params)
+
+    params = _sft_params(run, monkeypatch)
+    with monkeypatch.context() as m:
+        _kill_at(m, "warmup/loss", warm_kill, hard=True)
+        with pytest.raises(Interrupt):
+            sft.main(params)
+    with monkeypatch.context() as m:
+        _kill_at(m, "loss", sft_kill, hard=False)
+        with pytest.raises(Interrupt):
+            sft.main(params)
+    got = sft.main(params)
+    FAULTS["survived"] += 2
+
+    assert _same_weights(ref / "models/sft", run / "models/sft")  # bit-identical on CPU
+    assert _curve(run / "reports/sft/curve.csv") == _curve(ref / "reports/sft/curve.csv")  # the whole curve
+    for key in ("steps", "train_loss", "loss_first", "loss_last", "warmup_steps", "warmup_loss_last"):
+        assert got[key] == expected[key], key
+    runs = _runs(run, "sft")
+    assert [r.info.status for r in runs] == ["KILLED", "KILLED", "FINISHED"]
+    assert all(r.data.tags["p3.finished_run_id"] == runs[-1].info.run_id for r in runs[:2])
+
+
+def test_grpo_killed_mid_way_resumes_exactly_and_does_not_overrun(tmp_path, monkeypatch, repo_root):
+    from autodrive_p3.config import load_params
+    from autodrive_p3.data.store import write_samples
+    from autodrive_p3.policy.tiny import save_tiny
+    from stages.grpo import main
+    from tests.factories import make_samples
+
+    fast = {"max_steps": 3, "max_completion_length": 8, "num_generations": 2, "per_device_train_batch_size": 4}
+    fast |= {"save_total_limit": 4}
+    kill = random.Random(SEED + 1).randint(2, 3)
+    print(f"P3_FAULT_SEED={SEED}: GRPO kill at step {kill}")
+
+    def setup(root):
+        monkeypatch.chdir(root)
+        monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{root}/mlflow.db")
+        p = load_params(repo_root / "params.yaml")
+        grpo = dataclasses.replace(p.grpo, sources=("nuscenes",), trainer={**p.grpo.trainer, **fast}, eval_samples=0)
+        return dataclasses.replace(p, grpo=grpo)
+
+    ref, run = tmp_path / "ref", tmp_path / "run"
+    ref.mkdir()
+    params = setup(ref)
+    samples = make_samples(ref, "nuscenes", 2)
+    write_samples(samples, ref / "data/p3/nuscenes/samples.parquet")
+    save_tiny(ref / "models/sft", [s.command for s in samples] * 5, params.model.tiny, seed=0)
+    shutil.copytree(ref, run)
+    main(params)
+
+    params = setup(run)
+    with monkeypatch.context() as m:
+        _kill_at(m, "reward/total", kill, hard=False)
+        with pytest.raises(Interrupt):
+            main(params)
+    got = main(params)
+    FAULTS["survived"] += 1
+    assert got["resumed_from_step"] == kill - 1 and got["steps"] == 3
+    assert _same_weights(ref / "models/grpo/p3", run / "models/grpo/p3")
+    got_curve, ref_curve = _curve(run / "reports/grpo/p3/curve.csv"), _curve(ref / "reports/grpo/p3/curve.csv")
+    assert [r["step"] for r in got_curve] == ["1", "2", "3"]  # the whole curve, steps before the resume kept
+    assert got_curve[: kill - 1] == ref_curve[: kill - 1]
+    # Steps after the resume: rewards and lengths equal; the entropy of the resumed rollouts was measured to differ
+    # in the 4th digit (TRL's sampling after a resume is not bit-reproducible on CPU), so it gets a tolerance.
+    for a, b in zip(got_curve[kill - 1 :], ref_curve[kill - 1 :], strict=True):
+        assert a.keys() == b.keys() and a["reward/total"] == b["reward/total"]
+        assert float(a["entropy"]) == pytest.approx(float(b["entropy"]), rel=1e-3)
+    again = main(params)  # resumed at the final checkpoint: no fourth step, the same model
+    assert again["steps"] == 3 and again["train_loss"] == got["train_loss"]
+    assert _same_weights(ref / "models/grpo/p3", run / "models/grpo/p3")
+    statuses = [r.info.status for r in _runs(run, "grpo-p3")]
+    assert statuses == ["KILLED", "FINISHED", "FINISHED"]
+    print(f"faults injected {FAULTS['injected']}, survived {FAULTS['survived']}")
