@@ -81,6 +81,9 @@ stages:
     deps:
       - stages/sft.py
       - src/autodrive_p3/training/sft.py
+      - src/autodrive_p3/training/resume.py
+      - src/autodrive_p3/training/publish.py
+      - src/autodrive_p3/training/settings.py
       - src/autodrive_p3/data/prompts.py
       - src/autodrive_p3/data/sources.py
       - src/autodrive_p3/policy/model.py
@@ -160,6 +163,9 @@ stages:
     deps:
       - stages/grpo.py
       - src/autodrive_p3/training/grpo.py
+      - src/autodrive_p3/training/resume.py
+      - src/autodrive_p3/training/publish.py
+      - src/autodrive_p3/training/settings.py
       - src/autodrive_p3/rewards
       - src/autodrive_p3/policy
       - src/autodrive_p3/data/prompts.py

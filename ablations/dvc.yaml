@@ -12,6 +12,9 @@ stages:
       deps:
         - stages/grpo.py
         - src/autodrive_p3/training/grpo.py
+        - src/autodrive_p3/training/resume.py
+        - src/autodrive_p3/training/publish.py
+        - src/autodrive_p3/training/settings.py
         - src/autodrive_p3/rewards
         - src/autodrive_p3/policy
         - src/autodrive_p3/data/prompts.py
