@@ -63,7 +63,16 @@ FailureReason = Literal[
     "bad_json",  # an answer section is not valid JSON
     "bad_schema",  # valid JSON of the wrong shape / types, or a non-finite number
     "waypoint_count",  # answer_planning has another number of waypoints than required
+    "too_long",  # the completion is longer than MAX_CHARS (bounded parse time)
+    "absurd_value",  # a waypoint coordinate beyond MAX_COORD_M metres (no planner drives 10 km in 4 s)
 ]
+
+# Bounds on model text: a completion is parsed in bounded time and never raises. A P3 answer is a few hundred
+# tokens; 64 k characters is well above any real one (the generation budget is far smaller) and parses in ms.
+MAX_CHARS = 65_536
+# Waypoints beyond 10 km of the ego in a 3-4 s horizon are no plan; scorers (L2, PDMS) reject them too.
+MAX_COORD_M = 1e4
+MAX_PIXEL = 1e6  # box coordinates (pixels of a frame a few hundred wide)
 
 _TAG_RE = re.compile(r"<(/?)(" + "|".join(TAGS) + r")>")
 _FENCE_RE = re.compile(r"\A```[A-Za-z]*\s*\n?(.*?)\n?\s*```\Z", re.DOTALL)
@@ -139,7 +148,12 @@ def completion_text(completion: Any) -> str | None:
         if isinstance(content, str):
             return content
         if isinstance(content, list):
-            parts = [p.get("text", "") for p in content if isinstance(p, dict) and p.get("type", "text") == "text"]
+            # Only string texts count: a part's text may be None or a list (HF datasets fill absent keys).
+            parts = [
+                p.get("text")
+                for p in content
+                if isinstance(p, dict) and p.get("type", "text") == "text" and isinstance(p.get("text"), str)
+            ]
             return "".join(parts) if parts else None
     return None
 
@@ -149,6 +163,8 @@ def parse(completion: Any, n_waypoints: int | None = None) -> P3Answer | ParseFa
     text = completion_text(completion)
     if text is None:
         return ParseFailure("not_text", f"expected a string or chat messages, got {type(completion).__name__}")
+    if len(text) > MAX_CHARS:  # checked before the cache: a 3 MB string is neither parsed nor kept
+        return ParseFailure("too_long", f"{len(text)} characters, the limit is {MAX_CHARS}")
     return _parse_text(text, n_waypoints)
 
 
@@ -192,7 +208,7 @@ def parse_section(tag: str, body: str, n_waypoints: int | None = None) -> Any:
     try:
         value = convert(value)
     except _SchemaError as e:
-        return ParseFailure("bad_schema", str(e), tag)
+        return ParseFailure("absurd_value" if isinstance(e, _AbsurdError) else "bad_schema", str(e), tag)
     if tag == "answer_planning" and n_waypoints is not None and len(value) != n_waypoints:
         return ParseFailure("waypoint_count", f"expected {n_waypoints} waypoints, got {len(value)}", tag)
     return value
@@ -258,6 +274,10 @@ class _SchemaError(ValueError):
     pass
 
 
+class _AbsurdError(_SchemaError):
+    pass
+
+
 def _json(raw: str) -> Any:
     body = raw.strip()
     fenced = _FENCE_RE.match(body)
@@ -269,6 +289,8 @@ def _json(raw: str) -> Any:
         return json.loads(body)
     except json.JSONDecodeError as e:
         return ParseFailure("bad_json", f"{e.msg} at char {e.pos}")
+    except ValueError as e:  # an integer of more than 4300 digits (Python's int-parsing limit)
+        return ParseFailure("bad_json", str(e)[:120])
     except RecursionError:
         return ParseFailure("bad_json", "nested too deeply")
 
@@ -276,7 +298,10 @@ def _json(raw: str) -> Any:
 def _number(v: Any, where: str) -> float:
     if isinstance(v, bool) or not isinstance(v, int | float):
         raise _SchemaError(f"{where}: expected a number, got {v!r}")
-    f = float(v)
+    try:
+        f = float(v)
+    except OverflowError:  # an int beyond float range
+        raise _SchemaError(f"{where}: number out of range ({len(str(v))} digits)") from None
     if not math.isfinite(f):
         raise _SchemaError(f"{where}: non-finite number {v!r}")
     return f
@@ -288,16 +313,22 @@ _PLAIN_NUMBERS = frozenset({int, float})
 def _floats(v: list, where: str) -> tuple[float, ...]:
     # Fast path (this runs for every number of every completion of a GRPO step): plain ints / floats, finite.
     if set(map(type, v)) <= _PLAIN_NUMBERS:
-        out = tuple(map(float, v))
-        if all(map(math.isfinite, out)):
+        try:
+            out = tuple(map(float, v))
+        except OverflowError:
+            out = ()
+        if out and all(map(math.isfinite, out)):
             return out
     return tuple(_number(c, where) for c in v)
 
 
 def _box(v: Any, where: str) -> tuple[float, float, float, float]:
     if not isinstance(v, list) or len(v) != 4:
-        raise _SchemaError(f"{where}: expected [x1, y1, x2, y2], got {v!r}")
-    return _floats(v, where)  # type: ignore[return-value]
+        raise _SchemaError(f"{where}: expected [x1, y1, x2, y2], got {v!r}"[:160])
+    box = _floats(v, where)
+    if max(map(abs, box)) > MAX_PIXEL:  # areas of such boxes overflow float64 in the IoU
+        raise _AbsurdError(f"{where}: |coordinate| above {MAX_PIXEL:g} px")
+    return box  # type: ignore[return-value]
 
 
 def _objects(value: Any, key: str) -> list[tuple[tuple[float, float, float, float], str]]:
@@ -330,7 +361,10 @@ def _planning(value: Any) -> tuple[tuple[float, ...], ...]:
     for i, p in enumerate(value):
         if not isinstance(p, list) or len(p) not in (2, 3):
             raise _SchemaError(f"[{i}]: expected [x, y] or [x, y, heading], got {p!r}")
-        points.append(_floats(p, f"[{i}]"))
+        point = _floats(p, f"[{i}]")
+        if abs(point[0]) > MAX_COORD_M or abs(point[1]) > MAX_COORD_M:
+            raise _AbsurdError(f"[{i}]: |coordinate| above {MAX_COORD_M:g} m: {list(point[:2])}")
+        points.append(point)
     if len({len(p) for p in points}) > 1:
         raise _SchemaError("waypoints mix [x, y] and [x, y, heading]")
     return tuple(points)
@@ -338,6 +372,8 @@ def _planning(value: Any) -> tuple[tuple[float, ...], ...]:
 
 __all__ = [
     "ANSWER_TAGS",
+    "MAX_CHARS",
+    "MAX_COORD_M",
     "TAGS",
     "P3Answer",
     "ParseFailure",

@@ -161,3 +161,32 @@ def test_random_garbage_never_raises(seed):
         chars[i] = rng.choice('<>/[]{}",: x0')
         result = parse("".join(chars), n_waypoints=6)
         assert isinstance(result, P3Answer | ParseFailure)
+
+
+def _six_with(planning: str = "[[0, 1]]", perception: str = "[]") -> str:
+    from autodrive_p3.policy.parse import TAGS
+
+    bodies = ["", perception, "", "[]", "", planning]
+    return "".join(f"<{t}>{b}</{t}>" for t, b in zip(TAGS, bodies, strict=True))
+
+
+@pytest.mark.parametrize(
+    ("completion", "reason"),
+    [
+        (_six_with("[[" + "1" * 5000 + ", 1]]"), "bad_json"),  # ValueError: Exceeds the limit (4300 digits)
+        (_six_with("[[" + "9" * 400 + ", 1]]"), "bad_schema"),  # OverflowError: int too large to convert to float
+        (_six_with(perception='[{"bbox_2d": [' + "9" * 400 + ', 0, 1, 1], "label": "car"}]'), "bad_schema"),
+        (_six_with("[[1e20, 1]]"), "absurd_value"),  # finite but no plan: |coordinate| > 1e4 m
+        (_six_with(perception='[{"bbox_2d": [0, 0, 1e300, 1], "label": "car"}]'), "absurd_value"),
+        ([{"role": "assistant", "content": [{"type": "text", "text": None}]}], "not_text"),  # TypeError before
+        ([{"role": "assistant", "content": [{"type": "text", "text": ["a", "b"]}]}], "not_text"),
+        (_six_with("[[0, 1]]" + " " * 3_000_000), "too_long"),  # took 2-3 s to parse
+    ],
+)
+def test_hostile_model_text_fails_with_a_reason(completion, reason):
+    import time
+
+    t0 = time.perf_counter()
+    result = parse(completion)
+    assert not result.ok and result.reason == reason
+    assert time.perf_counter() - t0 < 0.1
