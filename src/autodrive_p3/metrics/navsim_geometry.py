@@ -27,6 +27,11 @@ _LON = np.array([sim.HALF_LENGTH, -sim.HALF_LENGTH, -sim.HALF_LENGTH, sim.HALF_L
 _LAT = np.array([sim.HALF_WIDTH, sim.HALF_WIDTH, -sim.HALF_WIDTH, -sim.HALF_WIDTH, 0.0])
 
 
+# Global coordinates of a scene: navsim maps span kilometres (city UTM offsets are subtracted by the adapter); beyond
+# 1e7 m, doubles lose the centimetres the polygon tests need and GEOS raises.
+MAX_COORD_M = 1e7
+
+
 def box_corners(x, y, heading, length, width) -> np.ndarray:
     """(..., 4, 2) corners FL, RL, RR, FR of boxes centred at (x, y)."""
     c, s = np.cos(heading)[..., None], np.sin(heading)[..., None]
@@ -184,7 +189,15 @@ def ego_coords(states: np.ndarray) -> np.ndarray:
 
 
 def footprints(coords: np.ndarray) -> np.ndarray:
-    """(..., 5, 2) footprint coords -> shapely polygons FL, RL, RR, FR, FL (exterior starts at the front left)."""
+    """(..., 5, 2) footprint coords -> shapely polygons FL, RL, RR, FR, FL (exterior starts at the front left).
+
+    Non-finite or absurd coordinates (beyond ``MAX_COORD_M`` of the origin: GEOS fails on them) are refused with a
+    ValueError naming the reason.
+    """
+    if not np.isfinite(coords).all():
+        raise ValueError("ego footprint: non-finite coordinates")
+    if np.abs(coords).max(initial=0.0) > MAX_COORD_M:
+        raise ValueError(f"ego footprint: |coordinate| above {MAX_COORD_M:g} m")
     ring = coords.copy()
     ring[..., 4, :] = ring[..., 0, :]
     return shapely.polygons(ring)

@@ -241,8 +241,37 @@ def simulate(init: np.ndarray, ref_poses: np.ndarray) -> np.ndarray:
     return out
 
 
+# A candidate pose beyond 10 km of the ego (or a heading beyond 1000 rad) is no plan for a 4 s horizon; such
+# values overflow the LQR fit (1e20 m raised LinAlgError) and the polygon tests (GEOSException).
+MAX_POSE_M = 1e4
+MAX_HEADING_RAD = 1e3
+
+
+def pose_problem(rel_poses: np.ndarray) -> str | None:
+    """Why one (8, 3) relative trajectory cannot be simulated (non-finite or absurd values), or None.
+
+    >>> pose_problem(np.array([[1e20, 0.0, 0.0]] * 8))
+    '|x|, |y| above 10000 m'
+    """
+    p = np.asarray(rel_poses, dtype=np.float64)
+    if not np.isfinite(p).all():
+        return "non-finite pose"
+    if np.abs(p[..., :2]).max(initial=0.0) > MAX_POSE_M:
+        return f"|x|, |y| above {MAX_POSE_M:g} m"
+    if np.abs(p[..., 2]).max(initial=0.0) > MAX_HEADING_RAD:
+        return f"|heading| above {MAX_HEADING_RAD:g} rad"
+    return None
+
+
 def simulate_poses(init: np.ndarray, rel_poses: np.ndarray) -> np.ndarray:
-    """(B, 8, 3) relative candidate poses -> (B, 41, 11) simulated states (the full NAVSIM ego pipeline)."""
+    """(B, 8, 3) relative candidate poses -> (B, 41, 11) simulated states (the full NAVSIM ego pipeline).
+
+    A non-finite or absurd trajectory (:func:`pose_problem`) is refused with a ValueError naming its index.
+    """
+    for i, p in enumerate(np.asarray(rel_poses, dtype=np.float64)):
+        why = pose_problem(p)
+        if why:
+            raise ValueError(f"trajectory {i}: {why}")
     global_poses = relative_to_global(init[:3], np.asarray(rel_poses, dtype=np.float64))
     return simulate(init, interpolate_poses(init, global_poses))
 

@@ -121,6 +121,22 @@ def _cell(v: np.ndarray) -> np.ndarray:
     return np.clip(np.clip(v, -1.0, GRID).astype(np.int32), 0, GRID - 1)
 
 
+MAX_COORD_M = 1e4  # no 3 s plan leaves a 10 km radius (the parser's bound too)
+
+
+def trajectory_problem(traj: np.ndarray) -> str | None:
+    """Why a predicted (6, 2) trajectory cannot be scored (non-finite or absurd values), or None.
+
+    >>> trajectory_problem(np.array([[0.0, np.nan]] * 6)), trajectory_problem(np.zeros((6, 2)))
+    ('non-finite coordinate', None)
+    """
+    if not np.isfinite(traj).all():
+        return "non-finite coordinate"
+    if np.abs(traj).max(initial=0.0) > MAX_COORD_M:
+        return f"|coordinate| above {MAX_COORD_M:g} m"
+    return None
+
+
 def l2_per_step(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
     """float (..., T): Euclidean error per waypoint over x, y (masked steps give 0). The planning reward uses it."""
     d2 = (np.asarray(pred, dtype=np.float64)[..., :2] - np.asarray(gt, dtype=np.float64)[..., :2]) ** 2
@@ -155,8 +171,8 @@ def evaluate(
 
     Returns:
         ``l2_1s, l2_2s, l2_3s, collision_1s, collision_2s, collision_3s`` (floats), ``l2_per_step``,
-        ``collision_per_step``, ``gt_collision_per_step`` (float (6,) arrays: sums over samples / N) and
-        ``n_samples``.
+        ``collision_per_step``, ``gt_collision_per_step`` (float (6,) arrays: sums over samples / N),
+        ``n_samples`` (scored), ``n_rejected`` and ``rejected`` (sample index -> reason: non-finite or absurd).
     """
     pred = np.asarray(pred, dtype=np.float64)
     gt = np.asarray(gt, dtype=np.float64)
@@ -169,6 +185,18 @@ def evaluate(
         raise ValueError(f"mask: expected ({n}, {N_STEPS}), got {np.shape(mask)}")
     if n == 0:
         raise ValueError("no samples to evaluate")
+    # Predictions are model output: a non-finite or absurd one (beyond MAX_COORD_M) is rejected with its reason
+    # and left out of every mean (``n_samples`` counts the scored ones); evaluation replaces unparsable answers by
+    # its fallback before calling this, so only direct callers meet it.
+    rejected = {i: why for i, why in enumerate(map(trajectory_problem, pred)) if why}
+    if rejected:
+        keep = np.array([i not in rejected for i in range(n)])
+        if not keep.any():
+            raise ValueError(f"no valid prediction to evaluate: all {n} rejected ({next(iter(rejected.values()))})")
+        kept_mask = None if mask is None else np.asarray(mask, dtype=bool)[keep]
+        out = evaluate(pred[keep], gt[keep], occupancy[keep], kept_mask, convention)
+        out["n_rejected"], out["rejected"] = len(rejected), rejected
+        return out
     occupancy = occupancy.astype(bool, copy=False)
     l2 = l2_per_step(pred, gt, mask)
     gt_col = box_collision(gt, occupancy, convention)
@@ -185,6 +213,7 @@ def evaluate(
     out["collision_per_step"] = col_steps
     out["gt_collision_per_step"] = gt_col.sum(axis=0) / n
     out["n_samples"] = n
+    out["n_rejected"], out["rejected"] = 0, {}
     return out
 
 

@@ -265,18 +265,26 @@ def score_batch(case: dict, poses: np.ndarray, version: Version, human_penalty_f
     if human_penalty_filter and version != "v2":
         raise ValueError("human_penalty_filter exists in navsim v2 only (use version='v2')")
     poses = np.asarray(poses, dtype=np.float64)
-    if poses.ndim != 3 or poses.shape[1:] != (8, 3) or not np.isfinite(poses).all():
-        raise ValueError(f"poses must be finite float (8, 3) [x, y, heading] per trajectory, got {poses.shape}")
+    if poses.ndim != 3 or poses.shape[1:] != (8, 3):
+        raise ValueError(f"poses must be float (8, 3) [x, y, heading] per trajectory, got {poses.shape}")
+    # Model output never raises: a non-finite or absurd trajectory scores 0 on every sub-metric, with its reason
+    # in the row's "rejected" key; the others are scored as a batch without it.
+    problems = [sim.pose_problem(p) for p in poses]
+    ok = [i for i, why in enumerate(problems) if why is None]
     geom = geometry(case)
-    states = sim.simulate_poses(geom.init, poses)
-    sub = _submetrics(geom, states, version, with_history=True)
-    ref = _reference(geom, version)
-    rows = [_finalise(sub, ref, p, version) for p in range(len(poses))]
+    states = np.full((len(poses), sim.NUM_STEPS + 1, 11), np.nan)
+    rows: list[dict] = [{**{k: 0.0 for k in KEYS[version]}, "rejected": why} for why in problems]
+    if ok:
+        states[ok] = sim.simulate_poses(geom.init, poses[ok])
+        sub = _submetrics(geom, states[ok], version, with_history=True)
+        ref = _reference(geom, version)
+        for j, i in enumerate(ok):
+            rows[i] = _finalise(sub, ref, j, version)
     if human_penalty_filter and case.get("scene_type", "ORIGINAL") == "ORIGINAL":
         human = _human(geom)
         failed = [k for k in HUMAN_FILTERED if human[k] == 0.0]
         if failed:
-            for row in rows:
+            for row in (rows[i] for i in ok):
                 row.update({k: 1.0 for k in failed})
                 row["score"] = _combine(row, version)
     return rows, states
@@ -352,16 +360,18 @@ def add_extended_comfort(rows: list[dict], states: dict[str, np.ndarray], previo
     for row in rows:
         pair = previous.get(row["token"])
         ok = pair is not None and pair[0] in states
+        ok = ok and np.isfinite(states[row["token"]]).all() and np.isfinite(states[pair[0]]).all()  # not rejected
         row["ec"] = extended_comfort(states[row["token"]], states[pair[0]], pair[1]) if ok else math.nan
         row["score"] = _combine(row, "v2", row["ec"])
 
 
 def aggregate(rows: Sequence[dict]) -> dict[str, float]:
     """Dataset means over tokens of every numeric column (NaN-skipping; ``ec`` over the frames that have one)."""
-    keys = [k for k in rows[0] if k != "token"] if rows else []
+    keys = [k for k in rows[0] if k not in ("token", "rejected")] if rows else []
     out = {}
     for k in keys:
         vals = np.array([r[k] for r in rows], dtype=np.float64)
         out[k] = float(np.nanmean(vals)) if np.isfinite(vals).any() else math.nan
     out["n"] = float(len(rows))
+    out["n_rejected"] = float(sum("rejected" in r for r in rows))
     return out

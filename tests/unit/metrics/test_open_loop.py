@@ -194,3 +194,12 @@ def test_invariants(seed):
     assert l2[0] < l2[1] < l2[2]
     r = evaluate(gt + 3 * noise, gt, occ, convention="uniad")
     assert all(0.0 <= r[f"collision_{t}s"] <= 1.0 for t in (1, 2, 3))
+
+
+@pytest.mark.parametrize("value", [np.nan, np.inf, 1e20])  # NaN / Inf were averaged in silently
+def test_non_finite_or_absurd_predictions_are_rejected_with_a_reason(value):
+    pred, gt = straight(n=2), straight(n=2)
+    pred[1, 3, 0] = value
+    out = evaluate(pred, gt, empty(2))
+    assert out["n_rejected"] == 1 and 1 in out["rejected"] and out["n_samples"] == 1
+    assert out["l2_3s"] == 0.0  # the valid sample alone

@@ -457,3 +457,15 @@ def test_simulation_equals_plain_loop(seed):
     init = sim.initial_state(case["ego"])
     ref = sim.interpolate_poses(init, sim.relative_to_global(init[:3], poses[None]))
     np.testing.assert_allclose(sim.simulate(init, ref)[0], _plain_simulation(init, ref[0]), atol=1e-9)
+
+
+@pytest.mark.parametrize("value", [1e20, -1e20, math.nan, math.inf])  # 1e20 raised LinAlgError / GEOSException
+def test_absurd_or_non_finite_trajectories_score_zero_with_a_reason(value):
+    case = base_case()
+    poses = np.array(case["pdm_reference"], dtype=np.float64)
+    bad = poses.copy()
+    bad[4, 0] = value
+    good, rejected = pdms.score_many(case, [poses, bad], "v2")
+    assert good["score"] > 0 and "rejected" not in good
+    assert rejected["score"] == 0.0 and rejected["rejected"]
+    assert pdms.aggregate([{"token": "a", **good}, {"token": "b", **rejected}])["n_rejected"] == 1.0
