@@ -40,9 +40,9 @@ from typing import Any
 import numpy as np
 from PIL import Image
 
+from autodrive_p3.data.common import Build, DatasetError, Rules, file_token, finite_vector, inside
 from autodrive_p3.data.images import load_image, repo_relative, save_frame
 from autodrive_p3.data.keyobjects import box_corners, clip_box, key_reason, object_action, project_box
-from autodrive_p3.data.common import Build, DatasetError, Rules
 from autodrive_p3.frames import global_to_local, navsim_to_answer, quaternion_yaw, transform_matrix
 from autodrive_p3.types import CLASSES, HISTORY, HORIZON, STEP_S, KeyObject, Sample
 
@@ -52,7 +52,11 @@ COMMAND_ONE_HOT = ("left", "straight", "right", "straight")  # navsim (left, for
 OBJECT_STEPS = 6  # an object's action looks 3 s ahead
 
 _SAFE_GLOBALS = frozenset(
-    {(m, n) for m in ("builtins", "__builtin__") for n in ("set", "frozenset", "complex", "bytes", "bytearray", "slice", "range")}
+    {
+        (m, n)
+        for m in ("builtins", "__builtin__")
+        for n in ("set", "frozenset", "complex", "bytes", "bytearray", "slice", "range")
+    }
     | {(m, n) for m in ("numpy.core.multiarray", "numpy._core.multiarray") for n in ("_reconstruct", "scalar")}
     | {(m, "_frombuffer") for m in ("numpy.core.numeric", "numpy._core.numeric")}  # arrays under protocol 5
     | {("numpy", "ndarray"), ("numpy", "dtype")}
@@ -114,9 +118,9 @@ def _field(frame: dict, key: str, where: str) -> Any:
 
 
 def _pose(frame: dict, where: str) -> tuple[float, float, float]:
-    t = _field(frame, "ego2global_translation", where)
-    q = _field(frame, "ego2global_rotation", where)
-    return float(t[0]), float(t[1]), quaternion_yaw(q)
+    t = finite_vector(frame, "ego2global_translation", 3, where)
+    q = finite_vector(frame, "ego2global_rotation", 4, where)
+    return t[0], t[1], quaternion_yaw(q)
 
 
 def p3_class_navsim(name: str, length: float, large_vehicle_length_m: float) -> str | None:
@@ -264,16 +268,16 @@ def _one(log: Path, frames: list[dict], i: int, ctx: dict, build: Build) -> None
     paths = []
     for j in range(i - n_past + 1, i + 1):
         fj, wj = frames[j], f"{log}: frame {j}"
-        out = ctx["frames_dir"] / f"{_field(fj, 'token', wj)}.jpg"
+        out = ctx["frames_dir"] / f"{file_token(_field(fj, 'token', wj), wj)}.jpg"
         if fj["token"] not in ctx["written"]:
-            images = {c: load_image(ctx["blobs"] / path) for c, path in _camera_paths(fj, wj).items()}
+            images = {c: load_image(path) for c, path in _camera_paths(fj, wj, ctx["blobs"]).items()}
             save_frame(_stitcher(ctx, {c: im.size for c, im in images.items()}).image(images), out, ctx["quality"])
             ctx["written"].add(fj["token"])
         paths.append(repo_relative(out))
     # The current frame was just decoded above; its header gives the sizes the box projection needs.
     sizes = {}
-    for c, path in _camera_paths(cur, where).items():
-        with Image.open(ctx["blobs"] / path) as im:
+    for c, path in _camera_paths(cur, where, ctx["blobs"]).items():
+        with Image.open(path) as im:
             sizes[c] = im.size
     stitch = _stitcher(ctx, sizes)
     key_objects = _key_objects(log, frames, i, future, stitch, ctx, build)
@@ -297,11 +301,19 @@ def _one(log: Path, frames: list[dict], i: int, ctx: dict, build: Build) -> None
     )
 
 
-def _camera_paths(frame: dict, where: str) -> dict[str, str]:
+def _camera_paths(frame: dict, where: str, blobs: Path) -> dict[str, Path]:
+    """Each camera's blob path, checked to stay under ``blobs`` (an absolute or ``../`` data_path is refused)."""
     cams = _field(frame, "cams", where)
     if not isinstance(cams, dict):
         raise DatasetError(f"{where}: cams is not a dict of channels")
-    return {c: str(_field(_field(cams, c, f"{where}: cams"), "data_path", f"{where}: cams.{c}")) for c in CAMERAS}
+    return {
+        c: inside(
+            blobs,
+            _field(_field(cams, c, f"{where}: cams"), "data_path", f"{where}: cams.{c}"),
+            f"{where}: cams.{c}.data_path",
+        )
+        for c in CAMERAS
+    }
 
 
 def _stitcher(ctx: dict, sizes: dict[str, tuple[int, int]]) -> _Stitcher:

@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 from PIL import Image
 
-from autodrive_p3.data.common import Build, DatasetError, Rules
+from autodrive_p3.data.common import Build, DatasetError, Rules, field_of, file_token, finite_vector, inside
 from autodrive_p3.data.images import load_image, repo_relative, save_frame
 from autodrive_p3.data.keyobjects import (
     clip_box,
@@ -140,10 +140,24 @@ def _get(nusc, table: str, token: str, where: str) -> dict:
         raise DatasetError(f"{nusc.table_root}/{table}.json: no record {token!r} (referenced by {where})") from None
 
 
+def _where(nusc, table: str, record: dict) -> str:
+    """``<table_root>/<table>.json: record <token>``: where a field error points."""
+    return f"{nusc.table_root}/{table}.json: record {record.get('token', '?')!r}"
+
+
+def _pose_of(nusc, table: str, record: dict) -> np.ndarray:
+    """The 4x4 transform of an ``ego_pose`` / ``calibrated_sensor`` record, its fields checked (finite)."""
+    where = _where(nusc, table, record)
+    return transform_matrix(
+        finite_vector(record, "translation", 3, where), finite_vector(record, "rotation", 4, where)
+    )
+
+
 def _sensor_to_global(nusc, sd: dict) -> np.ndarray:
-    ep = _get(nusc, "ego_pose", sd["ego_pose_token"], f"sample_data {sd['token']}")
-    cs = _get(nusc, "calibrated_sensor", sd["calibrated_sensor_token"], f"sample_data {sd['token']}")
-    return transform_matrix(ep["translation"], ep["rotation"]) @ transform_matrix(cs["translation"], cs["rotation"])
+    where = _where(nusc, "sample_data", sd)
+    ep = _get(nusc, "ego_pose", field_of(sd, "ego_pose_token", where), f"sample_data {sd['token']}")
+    cs = _get(nusc, "calibrated_sensor", field_of(sd, "calibrated_sensor_token", where), f"sample_data {sd['token']}")
+    return _pose_of(nusc, "ego_pose", ep) @ _pose_of(nusc, "calibrated_sensor", cs)
 
 
 def _channel(nusc, sample: dict, channel: str) -> dict:
@@ -204,17 +218,19 @@ class _Ann:
 def _annotations(nusc, sample: dict) -> list[_Ann]:
     out = []
     for token in sample["anns"]:
-        a = nusc.get("sample_annotation", token)
+        a = _get(nusc, "sample_annotation", token, f"sample {sample['token']}")
+        where = _where(nusc, "sample_annotation", a)
         vis = str(a.get("visibility_token", ""))
         out.append(
             _Ann(
                 token=token,
-                instance=a["instance_token"],
-                category=a["category_name"],
+                instance=field_of(a, "instance_token", where),
+                category=field_of(a, "category_name", where),
                 visibility=int(vis) if vis.isdigit() else 4,
-                center=np.asarray(a["translation"], dtype=float),
-                rot=quaternion_matrix(a["rotation"]),
-                wlh=tuple(float(v) for v in a["size"]),
+                # a NaN centre used to drop the key object silently (every comparison with it is False)
+                center=np.asarray(finite_vector(a, "translation", 3, where)),
+                rot=quaternion_matrix(finite_vector(a, "rotation", 4, where)),
+                wlh=tuple(finite_vector(a, "size", 3, where)),
             )
         )
     return out
@@ -323,9 +339,12 @@ def _one(nusc, dataroot, scene, samples, lidar, s2g, anns, i, rules, label, can_
     frames, cam_sd = [], None
     for j in range(i - N_FRAMES + 1, i + 1):
         cam_sd = _channel(nusc, samples[j], "CAM_FRONT")
-        out = Path(frames_dir) / f"{cam_sd['token']}.jpg"
+        where = _where(nusc, "sample_data", cam_sd)
+        out = Path(frames_dir) / f"{file_token(cam_sd['token'], where)}.jpg"
         if cam_sd["token"] not in written:
-            img = load_image(dataroot / cam_sd["filename"], draft=IMAGE_SIZE)
+            img = load_image(
+                inside(dataroot, field_of(cam_sd, "filename", where), f"{where}.filename"), draft=IMAGE_SIZE
+            )
             save_frame(img.resize(IMAGE_SIZE, resample=Image.Resampling.BILINEAR), out, rules.jpeg_quality)
             written.add(cam_sd["token"])
         frames.append(repo_relative(out))
