@@ -159,6 +159,7 @@ evaluate:
     base_url: http://127.0.0.1:8000/v1  # openai only
     served_model: p3-policy  # openai only: the server's --served-model-name
     timeout_s: 300        # openai only: per request
+    api_key_env: OPENAI_API_KEY  # openai only: env var with the server's key (vllm serve --api-key); "" = none
   ego_mlp:
     hidden: 64            # hidden units of the 2-layer MLP
     epochs: 300           # full-batch Adam steps on the train split

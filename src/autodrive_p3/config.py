@@ -366,6 +366,8 @@ class GenerationConfig:
     base_url: str  # openai: e.g. http://127.0.0.1:8000/v1 (infra/vllm/serve.sh infer)
     served_model: str  # openai: the server's --served-model-name
     timeout_s: float  # openai: per request
+    # openai: the environment variable holding the server's API key ("" = send none); the key is never logged
+    api_key_env: str = "OPENAI_API_KEY"
 
     def __post_init__(self) -> None:
         if self.max_new_tokens < 0 or self.batch_size < 1 or self.concurrency < 1:

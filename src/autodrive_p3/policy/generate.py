@@ -120,7 +120,11 @@ def video_data_url(paths: Iterable[str | Path]) -> str:
 
 
 class OpenAIBackend:
-    """Chat-completions client for an OpenAI-compatible server (``vllm serve``). API key: ``OPENAI_API_KEY``."""
+    """Chat-completions client for an OpenAI-compatible server (``vllm serve``).
+
+    The API key is read from the environment variable ``cfg.api_key_env`` and sent as a bearer token; with the
+    variable unset or empty, no Authorization header is sent (a local vLLM without ``--api-key``).
+    """
 
     name = "openai"
     perceives = True
@@ -128,6 +132,11 @@ class OpenAIBackend:
     def __init__(self, cfg: GenerationConfig, root: str | Path = ".", retries: int = 2) -> None:
         self.cfg, self.root, self.retries = cfg, Path(root), retries
         self.url = cfg.base_url.rstrip("/") + "/chat/completions"
+
+    def headers(self) -> dict[str, str]:
+        """The request headers: the bearer token from ``cfg.api_key_env`` when that variable holds one."""
+        key = os.environ.get(self.cfg.api_key_env, "") if self.cfg.api_key_env else ""
+        return {"Authorization": f"Bearer {key}"} if key else {}
 
     def request_body(self, sample: Sample, mode: Mode) -> dict:
         px = frame_pixels(sample)
@@ -175,7 +184,7 @@ class OpenAIBackend:
     def generate(self, samples: list[Sample], mode: Mode) -> list[Generation]:
         import httpx
 
-        headers = {"Authorization": f"Bearer {os.environ.get('OPENAI_API_KEY', 'EMPTY')}"}
+        headers = self.headers()
         limits = httpx.Limits(max_connections=self.cfg.concurrency)
         with (
             httpx.Client(timeout=self.cfg.timeout_s, headers=headers, limits=limits) as client,

@@ -124,3 +124,13 @@ def test_openai_backend_reports_server_errors(world):
         cfg = replace(CFG, backend="openai", base_url=server.url)
         with pytest.raises(GenerationError, match=f"{samples[0].sample_id}: HTTP 400"):
             OpenAIBackend(cfg, root).generate(samples[:1], "fast")
+
+
+def test_openai_backend_sends_the_key_from_its_configured_variable(monkeypatch):
+    cfg = replace(CFG, backend="openai", base_url="http://127.0.0.1:9/v1", api_key_env="P3_TEST_VLLM_KEY")
+    monkeypatch.setenv("OPENAI_API_KEY", "not-this-one")
+    monkeypatch.setenv("P3_TEST_VLLM_KEY", "s3cret")
+    assert OpenAIBackend(cfg).headers() == {"Authorization": "Bearer s3cret"}  # was always "Bearer EMPTY"
+    monkeypatch.delenv("P3_TEST_VLLM_KEY")
+    assert OpenAIBackend(cfg).headers() == {}  # no key: no header, never a made-up one
+    assert OpenAIBackend(replace(cfg, api_key_env="")).headers() == {}
