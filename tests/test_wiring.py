@@ -89,3 +89,11 @@ def test_library_never_imports_stages_or_flows(package):
 def test_stage_modules_are_short():
     for path in (ROOT / "stages").glob("*.py"):
         assert len(path.read_text().splitlines()) <= 250, f"{path} is long; move logic into the library"
+
+
+def test_packaged_defaults_are_the_repository_params():
+    from autodrive_p3.config import PACKAGED_PARAMS
+
+    assert PACKAGED_PARAMS.read_text() == (ROOT / "params.yaml").read_text(), (
+        "the CLI's packaged defaults drifted: cp params.yaml src/autodrive_p3/params.default.yaml"
+    )

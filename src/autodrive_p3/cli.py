@@ -1,12 +1,45 @@
-"""The ``autodrive-p3`` command line. Subcommands call the same library functions as the DVC stages."""
+"""The ``autodrive-p3`` command line. Subcommands call the same library functions as the DVC stages.
+
+It runs from any directory: ``--params`` names the params file, else ``params.yaml`` of the working directory or
+the nearest folder above it is read, else the packaged defaults. Bad input (a missing or malformed file, a wrong
+setting) prints one ``error: ...`` line naming the file and the field, exit status 1, never a traceback.
+"""
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import typer
 
-app = typer.Typer(no_args_is_help=True, add_completion=False, help=__doc__)
+app = typer.Typer(no_args_is_help=True, add_completion=False, help=__doc__, pretty_exceptions_enable=False)
+PARAMS_HELP = "params file (default: params.yaml here or above, else the packaged defaults)"
+
+
+def _params(path: Path | None) -> Path:
+    from autodrive_p3.config import find_params
+
+    return path if path is not None else find_params()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The console entry point: :data:`app` with user errors (ValueError, OSError) as one line on stderr."""
+    import click
+
+    try:
+        rc = app(args=argv, standalone_mode=False)  # click returns a typer.Exit's code in this mode
+    except click.exceptions.Exit as e:
+        return e.exit_code
+    except click.ClickException as e:
+        e.show()
+        return e.exit_code
+    except click.exceptions.Abort:
+        typer.echo("aborted", err=True)
+        return 1
+    except (ValueError, OSError, KeyError) as e:  # ConfigError, DatasetError, ... name the file and the field
+        typer.echo(f"error: {e}", err=True)
+        return 1
+    return rc if isinstance(rc, int) else 0
 
 
 @app.callback()
@@ -15,11 +48,11 @@ def _main() -> None:
 
 
 @app.command()
-def profile(path: Path, params: Path = Path("params.yaml")) -> None:
+def profile(path: Path, params: Path | None = typer.Option(None, help=PARAMS_HELP)) -> None:
     """Print `-S key=value` arguments for `dvc exp run` that apply a params profile (validated first)."""
     from autodrive_p3.profiles import load_profile, overrides
 
-    print(" ".join(f"-S {o}" for o in overrides(load_profile(path, params))))
+    print(" ".join(f"-S {o}" for o in overrides(load_profile(path, _params(params)))))
 
 
 build_app = typer.Typer(no_args_is_help=True, help="Build P3 samples from a dataset root.")
@@ -140,10 +173,10 @@ def _fail(e: Exception) -> typer.Exit:
     return typer.Exit(1)
 
 
-def _rules(params: Path):
+def _rules(params: Path | None):
     from autodrive_p3.config import load_params
 
-    return load_params(params).build_data
+    return load_params(_params(params)).build_data
 
 
 @build_app.command("nuscenes")
@@ -155,7 +188,7 @@ def build_nuscenes_cmd(
     label: str = typer.Option("", help="P3 split column (default: test for val, mini_val and test, else train)"),
     occupancy: Path = typer.Option(None, help="collision GT file (default: <out folder>/occupancy.parquet)"),
     frames: Path = typer.Option(None, help="frame folder (default: <out folder>/frames)"),
-    params: Path = typer.Option(Path("params.yaml"), help="labelling rules from its build_data section"),
+    params: Path | None = typer.Option(None, help="labelling rules from its build_data section; " + PARAMS_HELP),
     workers: int = typer.Option(0, help="parallel processes (default: build_data.workers)"),
 ) -> None:
     """Build P3 samples + collision GT from a nuScenes-format dataroot (through the official devkit)."""
@@ -191,7 +224,7 @@ def build_navsim_cmd(
         "", help="P3 split column (default: test if the folder name contains 'test', else train)"
     ),
     frames: Path = typer.Option(None, help="frame folder (default: <out folder>/frames)"),
-    params: Path = typer.Option(Path("params.yaml"), help="labelling rules from its build_data section"),
+    params: Path | None = typer.Option(None, help="labelling rules from its build_data section; " + PARAMS_HELP),
 ) -> None:
     """Build P3 samples from NAVSIM logs + sensor blobs (log pickles read with a restricted unpickler)."""
     from autodrive_p3.data.build import navsim_to_files, rules_from
@@ -226,17 +259,17 @@ def show(
         help="dataset roots <world>/{nuscenes,navsim} for the calibration "
         "(default: <data_dir>/world; 'none' skips the trajectory projection)",
     ),  # fmt: skip
-    params: Path = typer.Option(Path("params.yaml"), help="data_dir and nuScenes version from here"),
+    params: Path | None = typer.Option(None, help="data_dir and nuScenes version from here; " + PARAMS_HELP),
 ) -> None:
     """A PNG of one sample: frames, key-object boxes and labels, GT trajectory on the front image, and a BEV."""
     from autodrive_p3.config import load_params
     from autodrive_p3.data.show import show as show_sample
 
-    p = load_params(params)
+    p = load_params(_params(params))
     data_dir = Path(p.common.data_dir)
     roots = None if str(world) == "none" else (world or data_dir / "world")
     print(show_sample(sample_id, data_dir, roots, p.build_data.nuscenes_version, out))
 
 
 if __name__ == "__main__":
-    app()
+    sys.exit(main())

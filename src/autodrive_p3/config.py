@@ -28,6 +28,16 @@ import yaml
 from autodrive_p3.data.keyobjects import ActionRule, CommandRule, KeyObjectRule
 
 PARAMS_FILE = "params.yaml"
+# The shipped defaults (a copy of the repository's params.yaml, kept identical by tests/test_wiring.py): what the
+# CLI reads when run outside a checkout without --params.
+PACKAGED_PARAMS = Path(__file__).with_name("params.default.yaml")
+
+
+def find_params(start: str | Path | None = None) -> Path:
+    """The params file a command should read: ``params.yaml`` in ``start`` (cwd) or the nearest folder above it,
+    else the packaged defaults."""
+    here = Path(start or Path.cwd()).resolve()
+    return next((d / PARAMS_FILE for d in (here, *here.parents) if (d / PARAMS_FILE).is_file()), PACKAGED_PARAMS)
 
 
 class ConfigError(ValueError):
