@@ -7,7 +7,8 @@ is installed), so the model registry works with no server. ``MLFLOW_TRACKING_URI
 every stage to a tracking server. The first creation of a sqlite store is serialised by a file lock beside it
 (two writers migrating a fresh database at once failed with "duplicate column name").
 
-Interrupted runs: a run ended by SIGTERM or Ctrl-C is marked KILLED (an exception: FAILED) and tagged
+Interrupted runs: a run ended by SIGTERM or Ctrl-C (or by the death of the process that launched it, e.g. a
+SIGTERMed ``dvc repro``) is marked KILLED (an exception: FAILED) and tagged
 ``p3.interrupted``; a run left RUNNING by a SIGKILL is found by the next run of the same name on the same host
 (its process is gone) and marked KILLED. Those predecessors are tagged ``p3.resumed_by`` with the new run's id,
 and, once it finishes, ``p3.finished_run_id``.
@@ -29,6 +30,7 @@ import os
 import signal
 import socket
 import subprocess
+import sys
 import threading
 from pathlib import Path
 from typing import Any, Protocol
@@ -107,6 +109,21 @@ def _alive(pid: int) -> bool:
     except PermissionError:
         return True
     return True
+
+
+def follow_parent() -> None:
+    """Linux: ask the kernel to SIGTERM this process when its parent dies (``PR_SET_PDEATHSIG``).
+
+    ``dvc repro`` runs a stage as a child (``$SHELL -c`` execs the single command); a SIGTERM to dvc ended dvc
+    only and left the stage training, orphaned. With this, the stage gets the SIGTERM too and records its run
+    KILLED. No-op elsewhere.
+    """
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    pr_set_pdeathsig = 1
+    ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM, 0, 0, 0)
 
 
 class _Terminated(BaseException):  # noqa: N818 - like KeyboardInterrupt: not an Exception, so nothing swallows it
@@ -204,8 +221,10 @@ class MlflowTracker:
                 self.client.set_tag(run_id, "p3.finished_run_id", self.run_id)
 
     def __enter__(self) -> MlflowTracker:
-        # SIGTERM (dvc, Prefect, a scheduler) unwinds the stage like Ctrl-C, so __exit__ records the run KILLED.
+        # SIGTERM (dvc, Prefect, a scheduler) unwinds the stage like Ctrl-C, so __exit__ records the run KILLED;
+        # the launcher's death delivers one too (follow_parent).
         if threading.current_thread() is threading.main_thread():
+            follow_parent()
             self._previous_handler = signal.getsignal(signal.SIGTERM)
 
             def on_term(signum, frame):

@@ -135,3 +135,32 @@ def test_two_first_writers_on_a_fresh_store_both_succeed(tmp_path, monkeypatch):
     errors = [p.communicate()[1].decode() for p in procs]
     assert [p.returncode for p in procs] == [0, 0, 0], [e[-300:] for e in errors]
     assert len(mlflow.MlflowClient(f"sqlite:///{tmp_path}/fresh.db").search_runs(["1"])) == 3
+
+
+def test_a_stage_whose_launcher_is_sigtermed_stops_and_is_marked_killed(cfg, tmp_path):
+    """`dvc repro` SIGTERMed left its stage child running orphaned; the child now follows its parent."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    child = (
+        "import time\nfrom autodrive_p3.config import TrackingConfig\n"
+        "from autodrive_p3.tracking import MlflowTracker\n"
+        f"cfg = TrackingConfig(uri={cfg.uri!r}, experiment='test-exp', registered_model='m')\n"
+        f"with MlflowTracker(cfg, 'orphan') as t:\n"
+        f"    open({str(tmp_path / 'ready')!r}, 'w').write(t.run_id)\n"
+        "    time.sleep(60)\n"
+    )
+    launcher = f"import subprocess, sys, time; subprocess.Popen([sys.executable, '-c', {child!r}]); time.sleep(60)"
+    parent = subprocess.Popen([sys.executable, "-c", launcher])
+    deadline = time.time() + 60
+    while not (tmp_path / "ready").exists() and time.time() < deadline:
+        time.sleep(0.2)
+    run_id = (tmp_path / "ready").read_text()
+    parent.send_signal(signal.SIGTERM)  # dvc's default SIGTERM handling: it dies, the child is not told
+    parent.wait()
+    client = mlflow.MlflowClient(cfg.uri)
+    while client.get_run(run_id).info.status == "RUNNING" and time.time() < deadline:
+        time.sleep(0.2)
+    assert client.get_run(run_id).info.status == "KILLED"
