@@ -13,14 +13,16 @@ from autodrive_p3.data.store import write_samples
 from autodrive_p3.policy.tiny import save_tiny
 from tests.factories import make_samples
 
-FAST = {"max_steps": 2, "max_completion_length": 8, "num_generations": 2, "per_device_train_batch_size": 4}
+# one prompt x 4 completions per step: with 6 prompts an epoch outlasts max_steps (a resume at the end overran)
+FAST = {"max_steps": 2, "max_completion_length": 8, "num_generations": 4, "per_device_train_batch_size": 4}
 
 
 @pytest.fixture
 def workdir(tmp_path, monkeypatch, repo_root):
     monkeypatch.chdir(tmp_path)
     monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path}/mlflow.db")
-    samples = make_samples(tmp_path, "nuscenes", 2) + make_samples(tmp_path, "nuscenes", 2, split="test")
+    # 6 train prompts: an epoch is longer than max_steps, so a resume at the final checkpoint could overrun
+    samples = make_samples(tmp_path, "nuscenes", 6) + make_samples(tmp_path, "nuscenes", 2, split="test")
     write_samples(samples, tmp_path / "data/p3/nuscenes/samples.parquet")
     p = load_params(repo_root / "params.yaml")
     texts = [s.command for s in samples] * 5
@@ -44,8 +46,8 @@ def test_grpo_stage_trains_writes_and_resumes(workdir):
     assert [r["step"] for r in rows] == ["1", "2"]
     for key in ("reward/format", "reward/perception", "reward/prediction", "reward/planning", "kl", "parse_failures"):
         assert key in rows[0], key
-    again = main(params)  # a rerun resumes from the last checkpoint: no new step
-    assert again["resumed_from_step"] == 2.0
+    again = main(params)  # a rerun resumes from the last checkpoint: no new step (TRL's loop ran a third one)
+    assert again["resumed_from_step"] == 2.0 and again["steps"] == 2.0
     assert len(list(csv.DictReader((report / "curve.csv").open()))) == 2
     assert again["before/reward"] == m["before/reward"]  # the held-out "before" survives the resume
     lr = params.grpo.trainer["learning_rate"] / 2  # a changed setting (a sweep point) trains afresh
