@@ -195,3 +195,24 @@ def test_sim_and_geometry_refuse_absurd_input_by_name(tally, value):
     with pytest.raises(ValueError, match="ego footprint"):
         ng.footprints(coords)
     tally("navsim_sim / navsim_geometry", True)
+
+
+NAVSIM_COLUMNS = {"source": ["navsim"], "metric_ref": ["t"], "future": [[[0.0, 2.5 * k] for k in range(1, 9)]]}
+navsim_plans = st.builds(
+    lambda plan: _six(["", "[]", "", "[]", "", plan]),
+    st.lists(st.lists(numbers, min_size=2, max_size=3), min_size=8, max_size=8).map(_dump),
+)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.one_of(navsim_plans, completions))
+def test_pdms_reward_never_raises(tally, completion):
+    from autodrive_p3.rewards.functions import PdmsReward
+
+    try:
+        (value,) = PdmsReward(cases={"t": CASE}, version="v2")([completion], **NAVSIM_COLUMNS)
+        ok = math.isfinite(value) and 0.0 <= value <= 1.0
+    except Exception:  # noqa: BLE001
+        ok = False
+    tally("rewards (pdms)", ok)
+    assert ok
