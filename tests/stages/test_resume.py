@@ -177,3 +177,54 @@ def test_grpo_killed_mid_way_resumes_exactly_and_does_not_overrun(tmp_path, monk
     statuses = [r.info.status for r in _runs(run, "grpo-p3")]
     assert statuses == ["KILLED", "FINISHED", "FINISHED"]
     print(f"faults injected {FAULTS['injected']}, survived {FAULTS['survived']}")
+
+
+def test_sft_process_sigkilled_at_a_random_moment_resumes_exactly(tmp_path, monkeypatch, repo_root):
+    """A real SIGKILL of `python -m stages.sft` (it may land while a checkpoint is being written), then a rerun."""
+    import sys
+    import time
+
+    import yaml
+
+    from autodrive_p3.config import load_params
+    from stages import sft
+
+    raw = yaml.safe_load((repo_root / "params.yaml").read_text())
+    raw["common"] |= {"data_dir": "data", "models_dir": "models", "reports_dir": "reports"}
+    raw["sft"]["trainer"] |= {"max_steps": 6, "per_device_train_batch_size": 2, "save_steps": 1}
+    raw["sft"]["trainer"] |= {"warmup_steps": 0, "save_total_limit": 10}
+    raw["sft"]["text_warmup"] |= {"steps": 4, "batch_size": 4}
+    raw["sft"]["register"] = False
+    ref, run = tmp_path / "ref", tmp_path / "run"
+    ref.mkdir()
+    (ref / "params.yaml").write_text(yaml.safe_dump(raw))
+    monkeypatch.chdir(ref)
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{ref}/mlflow.db")
+    params = load_params("params.yaml")
+    write_fixture(ref, n_train=3, n_test=1)
+    base_model.main(params)
+    shutil.copytree(ref, run)
+    sft.main(params)
+
+    rng = random.Random(SEED + 2)
+    after = rng.choice(["warmup-1", "warmup-3", "checkpoint-1", "checkpoint-2", "checkpoint-4"])
+    delay = rng.uniform(0.0, 0.8)  # anywhere, a checkpoint write included
+    print(f"P3_FAULT_SEED={SEED}: SIGKILL {delay:.2f} s after {after} appears")
+    env = {**os.environ, "PYTHONPATH": str(repo_root), "MLFLOW_TRACKING_URI": f"sqlite:///{run}/mlflow.db"}
+    proc = subprocess.Popen([sys.executable, "-m", "stages.sft"], cwd=run, env=env, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 300
+    while not (run / "models/sft-checkpoints" / after).exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.05)
+    time.sleep(delay)
+    assert proc.poll() is None, "the stage ended before the kill"
+    proc.kill()
+    proc.wait()
+    FAULTS["injected"] += 1
+    rerun = subprocess.run([sys.executable, "-m", "stages.sft"], cwd=run, env=env, capture_output=True, text=True)
+    assert rerun.returncode == 0, rerun.stderr[-2000:]
+    FAULTS["survived"] += 1
+    assert _same_weights(ref / "models/sft", run / "models/sft")
+    assert _curve(run / "reports/sft/curve.csv") == _curve(ref / "reports/sft/curve.csv")
+    statuses = [r.info.status for r in _runs(run, "sft")]
+    assert statuses == ["KILLED", "FINISHED"]  # the SIGKILLed run was marked by the rerun
+    print(f"faults injected {FAULTS['injected']}, survived {FAULTS['survived']}")

@@ -43,14 +43,30 @@ def fingerprint(trainer_cfg: dict[str, Any], samples: list, model_dir: str | Pat
     return hashlib.sha256(blob.encode()).hexdigest()
 
 
+def last_complete_checkpoint(ckpt_dir: Path) -> str | None:
+    """The newest ``checkpoint-N`` that was written whole; newer partial ones are removed.
+
+    The Trainer writes a checkpoint in place (weights, optimizer, RNG states, ``trainer_state.json`` last), so a
+    process killed while saving leaves a folder ``get_last_checkpoint`` would pick and the resume would fail on.
+    """
+    while (last := get_last_checkpoint(str(ckpt_dir))) is not None:
+        ckpt = Path(last)
+        weights = (ckpt / "model.safetensors").is_file() or (ckpt / "model.safetensors.index.json").is_file()
+        if (ckpt / "trainer_state.json").is_file() and (weights or any(ckpt.glob("global_step*"))):
+            return last
+        shutil.rmtree(ckpt)  # half-written when the process died
+    return None
+
+
 def resume_point(ckpt_dir: Path, print_: str) -> str | None:
-    """The last checkpoint in ``ckpt_dir`` if its fingerprint file matches ``print_``, else None (dir reset).
+    """The last complete checkpoint in ``ckpt_dir`` if its fingerprint file matches ``print_``, else None (the
+    folder is reset).
 
     Call it only after every setting has been validated: a changed fingerprint deletes the old checkpoints.
     """
     stamp = ckpt_dir / "fingerprint.txt"
     if ckpt_dir.is_dir() and stamp.is_file() and stamp.read_text().strip() == print_:
-        return get_last_checkpoint(str(ckpt_dir))
+        return last_complete_checkpoint(ckpt_dir)
     shutil.rmtree(ckpt_dir, ignore_errors=True)
     ckpt_dir.mkdir(parents=True)
     stamp.write_text(print_ + "\n")

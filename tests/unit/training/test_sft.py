@@ -142,3 +142,16 @@ def test_interrupted_run_resumes_from_last_checkpoint(world, tmp_path):
     assert all(torch.equal(uninterrupted[n], p.detach()) for n, p in model.named_parameters())
     # Another fingerprint (changed params or data) never resumes someone else's checkpoint.
     assert resume_point(ckpt, "other") is None and not list(ckpt.glob("checkpoint-*"))
+
+
+def test_a_half_written_checkpoint_is_not_resumed(tmp_path):
+    ckpt = tmp_path / "ck"
+    assert resume_point(ckpt, "fp") is None
+    whole, partial = ckpt / "checkpoint-2", ckpt / "checkpoint-3"
+    whole.mkdir()
+    (whole / "model.safetensors").write_text("x")
+    (whole / "trainer_state.json").write_text("{}")
+    partial.mkdir()
+    (partial / "model.safetensors").write_text("x")  # killed before optimizer / RNG / trainer_state were written
+    assert resume_point(ckpt, "fp") == str(whole)
+    assert not partial.exists()
