@@ -106,7 +106,7 @@ def main(params: Params, variant: str | None = None) -> dict[str, float]:
         lambda: grpo_args(params, variant, ckpt, [1.0] * len(funcs), completion_budget=1),
         section,
         v["trainer"],
-        len(train) * v["trainer"].get("num_generations", 8),
+        lambda a: len(train) * a.num_generations,  # completions per epoch
         int(os.environ.get("WORLD_SIZE", "1")),
     )
     # A checkpoint is resumed only if it was trained from the same inputs (a sweep point starts afresh).

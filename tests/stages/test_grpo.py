@@ -64,3 +64,20 @@ def test_no_kl_variant_runs_without_a_reference(workdir):
     m = main(params, "no_kl")
     assert m["reference_model"] == 0.0 and m["collapse_step"] >= -1
     assert (root / "reports/grpo/no_kl/metrics.json").is_file()
+
+
+@pytest.mark.parametrize(
+    ("bad", "key"),
+    [({"betaa": 0.1}, "betaa"), ({"learning_rate": -1e-6}, "learning_rate"), ({"max_steps": -6}, "max_steps")],
+)
+def test_a_bad_setting_fails_before_the_checkpoints_are_touched(workdir, bad, key):
+    from autodrive_p3.training.settings import SettingsError
+    from stages.grpo import main
+
+    root, params = workdir
+    ckpt = root / "models/grpo-checkpoints/p3/checkpoint-1"
+    ckpt.mkdir(parents=True)
+    broken = dataclasses.replace(params, grpo=dataclasses.replace(params.grpo, trainer={**params.grpo.trainer, **bad}))
+    with pytest.raises(SettingsError, match=rf"params.yaml: grpo.trainer.{key}"):
+        main(broken)
+    assert ckpt.is_dir()

@@ -42,11 +42,17 @@ def _named_key(message: str, settings: dict[str, Any]) -> str | None:
     return named or next(quoted, None)
 
 
-def checked_args(build: Callable[[], Any], section: str, settings: dict[str, Any], rows: int, world_size: int = 1):
+def checked_args(
+    build: Callable[[], Any],
+    section: str,
+    settings: dict[str, Any],
+    rows: int | Callable[[Any], int],
+    world_size: int = 1,
+):
     """``build()`` (a TRL config from ``settings``) with every failure named, then range and step-count checks.
 
-    ``rows``: training examples per epoch as the dataloader sees them (GRPO: prompts x num_generations).
-    Returns the built object.
+    ``rows``: training examples per epoch as the dataloader sees them, or a function of the built config giving
+    them (GRPO: prompts x ``num_generations``). Returns the built object.
     """
     where = f"params.yaml: {section}"
     try:
@@ -72,6 +78,7 @@ def checked_args(build: Callable[[], Any], section: str, settings: dict[str, Any
     if args.max_steps == 0 or args.max_steps < -1:
         raise bad("max_steps", "must be > 0, or -1 (the epochs decide)")
     if args.max_steps == -1:
+        rows = rows(args) if callable(rows) else rows
         if not args.num_train_epochs > 0:
             raise bad("num_train_epochs", "must be > 0 when max_steps is -1 (0 steps would be trained)")
         batches = math.ceil(rows / (args.per_device_train_batch_size * world_size))
