@@ -29,7 +29,6 @@ import time
 from pathlib import Path
 
 from datasets import Dataset
-from transformers import TrainerState
 
 from autodrive_p3.config import Params, load_params, to_dict
 from autodrive_p3.tracking import NullTracker, start_run, write_metrics
@@ -43,7 +42,7 @@ from autodrive_p3.training.grpo import (
     params_rewards,
 )
 from autodrive_p3.training.publish import publish_model
-from autodrive_p3.training.resume import fingerprint, last_step, log_history, resume_point
+from autodrive_p3.training.resume import fingerprint, log_history, resume_point, train_or_restore
 from autodrive_p3.training.settings import checked_args
 
 
@@ -102,7 +101,7 @@ def main(params: Params, variant: str | None = None) -> dict[str, float]:
     # Every setting is checked before a checkpoint is deleted or a step trained (a derived completion budget is
     # only known with the model's tokenizer; any positive stand-in checks the rest).
     section = "grpo.trainer" if variant == cfg.variant else f"grpo.trainer (+ grpo.variants.{variant}.trainer)"
-    args = checked_args(
+    checked_args(
         lambda: grpo_args(params, variant, ckpt, [1.0] * len(funcs), completion_budget=1),
         section,
         v["trainer"],
@@ -141,12 +140,7 @@ def main(params: Params, variant: str | None = None) -> dict[str, float]:
         else:
             before = _held_out(trainer, "before")
             before_file.write_text(json.dumps(before))
-        if resume and 0 < args.max_steps <= last_step(resume):
-            # Resumed at the final checkpoint: nothing is left to train (the loop would have run one more step).
-            trainer._load_from_checkpoint(resume)
-            trainer.state = TrainerState.load_from_json(str(Path(resume) / "trainer_state.json"))
-        else:
-            trainer.train(resume_from_checkpoint=resume)
+        train_or_restore(trainer, resume)  # resumed at max_steps: nothing more is trained
         after = _held_out(trainer, "after")
         # The whole curve: the trainer state restored from the checkpoint holds the steps before the resume.
         rows, detector = [], CollapseDetector(cfg.collapse_kl, cfg.collapse_drop)  # replayed over the whole run

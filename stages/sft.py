@@ -25,7 +25,7 @@ from autodrive_p3.data.sources import read_split
 from autodrive_p3.policy.model import load_policy
 from autodrive_p3.tracking import NullTracker, start_run, write_metrics
 from autodrive_p3.training.publish import publish_model
-from autodrive_p3.training.resume import fingerprint, log_history, resume_point
+from autodrive_p3.training.resume import fingerprint, log_history, resume_point, train_or_restore
 from autodrive_p3.training.settings import checked_args
 from autodrive_p3.training.sft import TrackerCallback, build_trainer, last_warmup_history, sft_args, text_warmup
 
@@ -89,7 +89,7 @@ def main(params: Params) -> dict[str, float]:
         trainer = build_trainer(
             model, processor, samples, cfg.trainer, ckpt, cfg.mode, common.seed, callbacks=[callback]
         )
-        trainer.train(resume_from_checkpoint=resume)
+        train_or_restore(trainer, resume)  # resumed at max_steps: nothing more is trained
         publish_model(trainer, processor, out)
         # The whole curve: the trainer state restored from the checkpoint holds the steps before the resume.
         history = [h for h in log_history(trainer) if "loss" in h]

@@ -107,6 +107,21 @@ class ExactResumeMixin:
         load_checkpoint_weights(model if model is not None else self.model, ckpt)
 
 
+def train_or_restore(trainer, resume: str | None) -> None:
+    """``trainer.train`` from ``resume``; a checkpoint already at ``max_steps`` is only loaded (weights, state).
+
+    Resumed at its final checkpoint with an epoch longer than ``max_steps``, the Trainer's loop skips the done
+    batches and then trains one more step before it checks the limit (GRPO ran a third step with max_steps 2).
+    """
+    from transformers import TrainerState
+
+    if resume and 0 < trainer.args.max_steps <= last_step(resume):
+        trainer._load_from_checkpoint(resume)
+        trainer.state = TrainerState.load_from_json(str(Path(resume) / "trainer_state.json"))
+    else:
+        trainer.train(resume_from_checkpoint=resume)
+
+
 def log_history(trainer) -> list[dict[str, Any]]:
     """The trainer's log entries, those restored from the checkpoint's ``trainer_state.json`` included."""
     return [dict(e) for e in trainer.state.log_history if "step" in e]

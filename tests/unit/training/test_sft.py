@@ -155,3 +155,18 @@ def test_a_half_written_checkpoint_is_not_resumed(tmp_path):
     (partial / "model.safetensors").write_text("x")  # killed before optimizer / RNG / trainer_state were written
     assert resume_point(ckpt, "fp") == str(whole)
     assert not partial.exists()
+
+
+def test_a_run_resumed_at_max_steps_trains_no_further_step(world, tmp_path):
+    from autodrive_p3.training.resume import train_or_restore
+
+    root, samples, base = world
+    cfg = trainer_cfg(max_steps=1, save_steps=1, warmup_steps=0)  # 4 samples, batch 2: an epoch outlasts max_steps
+    model, processor = load_policy(base)
+    build_trainer(model, processor, samples, cfg, tmp_path / "ck", "fast", 0, root).train()
+    done = {n: p.detach().clone() for n, p in model.named_parameters()}
+    model, processor = load_policy(base)
+    trainer = build_trainer(model, processor, samples, cfg, tmp_path / "ck", "fast", 0, root)
+    train_or_restore(trainer, str(tmp_path / "ck" / "checkpoint-1"))
+    assert trainer.state.global_step == 1  # the Trainer's loop alone ran step 2
+    assert all(torch.equal(done[n], p.detach()) for n, p in model.named_parameters())
