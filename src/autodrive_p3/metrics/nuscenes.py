@@ -32,7 +32,7 @@ import pyarrow.parquet as pq
 
 from autodrive_p3.data.store import read_samples
 from autodrive_p3.metrics.occupancy import load_occupancy
-from autodrive_p3.metrics.open_loop import N_STEPS, evaluate
+from autodrive_p3.metrics.open_loop import N_STEPS, evaluate, trajectory_problem
 from autodrive_p3.policy.parse import parse
 from autodrive_p3.rewards.scores import perception_score, prediction_score
 
@@ -73,8 +73,8 @@ def _trajectory(rec: dict[str, Any]) -> np.ndarray | None:
     if traj is None:
         return None
     a = np.asarray(traj, dtype=np.float64)
-    if a.ndim != 2 or a.shape[0] != N_STEPS or a.shape[1] < 2 or not np.isfinite(a).all():
-        return None
+    if a.ndim != 2 or a.shape[0] != N_STEPS or a.shape[1] < 2 or trajectory_problem(a[:, :2]):
+        return None  # unparsable, non-finite or absurd: scored as the fallback and counted
     return a[:, :2]
 
 

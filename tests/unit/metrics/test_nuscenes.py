@@ -102,3 +102,12 @@ def test_missing_occupancy_is_named(files):
     (files / "occupancy.parquet").unlink()
     with pytest.raises(StoreError, match="occupancy.parquet: occupancy file not found"):
         score_nuscenes(files / "preds.jsonl", files / "samples.parquet")
+
+
+def test_an_absurd_trajectory_is_counted_unparsable_and_scored_as_the_fallback(files):
+    rows = [json.loads(line) for line in (files / "preds.jsonl").read_text().splitlines()]
+    rows[0]["trajectory"] = [[1e20, 2.0 * k] for k in range(1, 7)]  # finite but no plan
+    (files / "preds.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
+    out = score_nuscenes(files / "preds.jsonl", files / "samples.parquet")
+    assert out["n_unparsable"] == 2 and out["uniad"]["n_rejected"] == 0
+    json.dumps(out)  # still JSON-ready
