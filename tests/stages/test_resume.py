@@ -127,6 +127,7 @@ def test_sft_killed_in_warmup_and_in_training_resumes_exactly(tmp_path, monkeypa
 
 
 def test_grpo_killed_mid_way_resumes_exactly_and_does_not_overrun(tmp_path, monkeypatch, repo_root):
+    import stages.grpo
     from autodrive_p3.config import load_params
     from autodrive_p3.data.store import write_samples
     from autodrive_p3.policy.tiny import save_tiny
@@ -134,7 +135,13 @@ def test_grpo_killed_mid_way_resumes_exactly_and_does_not_overrun(tmp_path, monk
     from tests.factories import make_samples
 
     fast = {"max_steps": 3, "max_completion_length": 8, "num_generations": 2, "per_device_train_batch_size": 4}
-    fast |= {"save_total_limit": 4}
+    fast |= {"save_total_limit": 4, "warmup_steps": 0}
+
+    def length(completions, **kwargs):  # the random tiny model never writes a parsable answer: the P3 rewards
+        return [float(len(str(c))) for c in completions]  # are all 0, no advantage, no update; this one varies
+
+    length.__name__ = "format"
+    monkeypatch.setattr(stages.grpo, "params_rewards", lambda params, cases=None: ([length], [1.0]))
     kill = random.Random(SEED + 1).randint(2, 3)
     print(f"P3_FAULT_SEED={SEED}: GRPO kill at step {kill}")
 
@@ -163,14 +170,10 @@ def test_grpo_killed_mid_way_resumes_exactly_and_does_not_overrun(tmp_path, monk
     FAULTS["survived"] += 1
     assert got["resumed_from_step"] == kill - 1 and got["steps"] == 3
     assert _same_weights(ref / "models/grpo/p3", run / "models/grpo/p3")
-    got_curve, ref_curve = _curve(run / "reports/grpo/p3/curve.csv"), _curve(ref / "reports/grpo/p3/curve.csv")
+    assert not _same_weights(ref / "models/sft", ref / "models/grpo/p3")  # it trained: the comparison means something
+    got_curve = _curve(run / "reports/grpo/p3/curve.csv")
     assert [r["step"] for r in got_curve] == ["1", "2", "3"]  # the whole curve, steps before the resume kept
-    assert got_curve[: kill - 1] == ref_curve[: kill - 1]
-    # Steps after the resume: rewards and lengths equal; the entropy of the resumed rollouts was measured to differ
-    # in the 4th digit (TRL's sampling after a resume is not bit-reproducible on CPU), so it gets a tolerance.
-    for a, b in zip(got_curve[kill - 1 :], ref_curve[kill - 1 :], strict=True):
-        assert a.keys() == b.keys() and a["reward/total"] == b["reward/total"]
-        assert float(a["entropy"]) == pytest.approx(float(b["entropy"]), rel=1e-3)
+    assert got_curve == _curve(ref / "reports/grpo/p3/curve.csv")  # rewards, KL, entropy: bit-identical
     again = main(params)  # resumed at the final checkpoint: no fourth step, the same model
     assert again["steps"] == 3 and again["train_loss"] == got["train_loss"]
     assert _same_weights(ref / "models/grpo/p3", run / "models/grpo/p3")

@@ -40,6 +40,7 @@ import torch
 import trl
 from PIL import Image
 from transformers import TrainerCallback
+from trl.trainer.utils import RepeatSampler
 
 from autodrive_p3.config import Params
 from autodrive_p3.data.prompts import messages, video_kwargs
@@ -73,6 +74,19 @@ def has_video_part(prompt: Sequence[dict[str, Any]]) -> bool:
     )
 
 
+class EpochSeededRepeatSampler(RepeatSampler):
+    """TRL's ``RepeatSampler`` whose shuffle depends on (seed, epoch) only.
+
+    TRL seeds one generator at construction and draws each epoch's permutation from it in turn; a resumed run
+    builds a fresh sampler, so its epoch k got epoch 0's order and the rollouts (and the weights) differed from an
+    uninterrupted run. The Trainer calls ``set_epoch`` at every epoch start, resumed or not.
+    """
+
+    def set_epoch(self, epoch: int) -> None:
+        if self.shuffle and self.seed is not None:
+            self.generator.manual_seed(self.seed + epoch)
+
+
 class _WithInputs:
     """Calls ``model`` with extra keyword inputs: the clip tensors of one log-prob chunk."""
 
@@ -98,6 +112,12 @@ class VideoGRPOTrainer(ExactResumeMixin, trl.GRPOTrainer):
                 suppress.append(self._video_token_id)
             self.generation_kwargs["suppress_tokens"] = suppress
             self.generation_config.suppress_tokens = suppress
+
+    def _get_train_sampler(self, dataset=None):
+        s = super()._get_train_sampler(dataset)
+        return EpochSeededRepeatSampler(
+            s.data_source, s.mini_repeat_count, s.batch_size, s.repeat_count, s.shuffle, s.seed
+        )
 
     # -- generation batch: encode the clips with the prompts, keep them per row ---------------------------------------
     def _generate_and_score_completions(self, inputs: list[dict[str, Any]]) -> dict[str, Any]:
