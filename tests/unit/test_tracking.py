@@ -106,6 +106,9 @@ def test_a_sigkilled_run_is_marked_killed_and_linked_by_the_next_attempt(cfg):
     assert client.get_run(t.run_id).data.tags["p3.resumes"] == stale.run_id
     with MlflowTracker(cfg, "sft") as again:  # a finished run ends the chain: nothing to link
         assert again.predecessors == []
+    busy = MlflowTracker(cfg, "sft")  # RUNNING under a live pid (this process): another attempt still going
+    with MlflowTracker(cfg, "sft"):
+        assert client.get_run(busy.run_id).info.status == "RUNNING"
 
 
 def test_store_is_found_from_the_repository_being_run(tmp_path, monkeypatch):
