@@ -17,15 +17,18 @@ stages:
         - src/autodrive_p3/config.py
         - src/autodrive_p3/data/ego_motion.py
         - src/autodrive_p3/data/keyobjects.py
+        - src/autodrive_p3/training/grpo.py
+        - src/autodrive_p3/training/resume.py
+        - src/autodrive_p3/training/publish.py
+        - src/autodrive_p3/training/settings.py
+        - src/autodrive_p3/rewards
+        - src/autodrive_p3/policy
         - src/autodrive_p3/data/prompts.py
         - src/autodrive_p3/data/sources.py
         - src/autodrive_p3/data/store.py
         - src/autodrive_p3/frames.py
         - src/autodrive_p3/metrics
-        - src/autodrive_p3/policy
-        - src/autodrive_p3/rewards
         - src/autodrive_p3/tracking.py
-        - src/autodrive_p3/training/grpo.py
         - src/autodrive_p3/training/sft.py
         - src/autodrive_p3/types.py
         - ${common.models_dir}/sft

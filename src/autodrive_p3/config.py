@@ -26,6 +26,16 @@ from typing import Any, Literal
 import yaml
 
 PARAMS_FILE = "params.yaml"
+# The shipped defaults (a copy of the repository's params.yaml, kept identical by tests/test_wiring.py): what the
+# CLI reads when run outside a checkout without --params.
+PACKAGED_PARAMS = Path(__file__).with_name("params.default.yaml")
+
+
+def find_params(start: str | Path | None = None) -> Path:
+    """The params file a command should read: ``params.yaml`` in ``start`` (cwd) or the nearest folder above it,
+    else the packaged defaults."""
+    here = Path(start or Path.cwd()).resolve()
+    return next((d / PARAMS_FILE for d in (here, *here.parents) if (d / PARAMS_FILE).is_file()), PACKAGED_PARAMS)
 
 
 class ConfigError(ValueError):
@@ -425,6 +435,8 @@ class GenerationConfig:
     base_url: str  # openai: e.g. http://127.0.0.1:8000/v1 (infra/vllm/serve.sh infer)
     served_model: str  # openai: the server's --served-model-name
     timeout_s: float  # openai: per request
+    # openai: the environment variable holding the server's API key ("" = send none); the key is never logged
+    api_key_env: str = "OPENAI_API_KEY"
 
     def __post_init__(self) -> None:
         if self.max_new_tokens < 0 or self.batch_size < 1 or self.concurrency < 1:

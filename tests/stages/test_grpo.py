@@ -13,14 +13,16 @@ from autodrive_p3.data.store import write_samples
 from autodrive_p3.policy.tiny import save_tiny
 from tests.factories import make_samples
 
-FAST = {"max_steps": 2, "max_completion_length": 8, "num_generations": 2, "per_device_train_batch_size": 4}
+# one prompt x 4 completions per step: with 6 prompts an epoch outlasts max_steps (a resume at the end overran)
+FAST = {"max_steps": 2, "max_completion_length": 8, "num_generations": 4, "per_device_train_batch_size": 4}
 
 
 @pytest.fixture
 def workdir(tmp_path, monkeypatch, repo_root):
     monkeypatch.chdir(tmp_path)
     monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path}/mlflow.db")
-    samples = make_samples(tmp_path, "nuscenes", 2) + make_samples(tmp_path, "nuscenes", 2, split="test")
+    # 6 train prompts: an epoch is longer than max_steps, so a resume at the final checkpoint could overrun
+    samples = make_samples(tmp_path, "nuscenes", 6) + make_samples(tmp_path, "nuscenes", 2, split="test")
     write_samples(samples, tmp_path / "data/p3/nuscenes/samples.parquet")
     p = load_params(repo_root / "params.yaml")
     texts = [s.command for s in samples] * 5
@@ -44,8 +46,8 @@ def test_grpo_stage_trains_writes_and_resumes(workdir):
     assert [r["step"] for r in rows] == ["1", "2"]
     for key in ("reward/format", "reward/perception", "reward/prediction", "reward/planning", "kl", "parse_failures"):
         assert key in rows[0], key
-    again = main(params)  # a rerun resumes from the last checkpoint: no new step
-    assert again["resumed_from_step"] == 2.0
+    again = main(params)  # a rerun resumes from the last checkpoint: no new step (TRL's loop ran a third one)
+    assert again["resumed_from_step"] == 2.0 and again["steps"] == 2.0
     assert len(list(csv.DictReader((report / "curve.csv").open()))) == 2
     assert again["before/reward"] == m["before/reward"]  # the held-out "before" survives the resume
     lr = params.grpo.trainer["learning_rate"] / 2  # a changed setting (a sweep point) trains afresh
@@ -68,3 +70,20 @@ def test_no_kl_variant_runs_without_a_reference(workdir):
         assert m["collapsed"] == 0.0 and m["collapse_step"] == -1.0
     written = json.loads((root / "reports/grpo/no_kl/metrics.json").read_text())
     assert (written["collapsed"], written["collapse_step"]) == (m["collapsed"], m["collapse_step"])
+
+
+@pytest.mark.parametrize(
+    ("bad", "key"),
+    [({"betaa": 0.1}, "betaa"), ({"learning_rate": -1e-6}, "learning_rate"), ({"max_steps": -6}, "max_steps")],
+)
+def test_a_bad_setting_fails_before_the_checkpoints_are_touched(workdir, bad, key):
+    from autodrive_p3.training.settings import SettingsError
+    from stages.grpo import main
+
+    root, params = workdir
+    ckpt = root / "models/grpo-checkpoints/p3/checkpoint-1"
+    ckpt.mkdir(parents=True)
+    broken = dataclasses.replace(params, grpo=dataclasses.replace(params.grpo, trainer={**params.grpo.trainer, **bad}))
+    with pytest.raises(SettingsError, match=rf"params.yaml: grpo.trainer.{key}"):
+        main(broken)
+    assert ckpt.is_dir()

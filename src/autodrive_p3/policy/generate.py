@@ -140,7 +140,11 @@ def video_data_url(paths: Iterable[str | Path]) -> str:
 
 
 class OpenAIBackend:
-    """Chat-completions client for an OpenAI-compatible server (``vllm serve``). API key: ``OPENAI_API_KEY``."""
+    """Chat-completions client for an OpenAI-compatible server (``vllm serve``).
+
+    The API key is read from the environment variable ``cfg.api_key_env`` and sent as a bearer token; with the
+    variable unset or empty, no Authorization header is sent (a local vLLM without ``--api-key``).
+    """
 
     name = "openai"
     perceives = True
@@ -150,6 +154,15 @@ class OpenAIBackend:
     ) -> None:
         self.cfg, self.root, self.retries, self.backoff_s = cfg, Path(root), retries, backoff_s
         self.url = cfg.base_url.rstrip("/") + "/chat/completions"
+
+    def api_key(self) -> str:
+        """The key in the variable ``cfg.api_key_env`` names ("" for none: then no header is sent)."""
+        return os.environ.get(self.cfg.api_key_env, "") if self.cfg.api_key_env else ""
+
+    def headers(self) -> dict[str, str]:
+        """The request headers: the bearer token from ``cfg.api_key_env`` when that variable holds one."""
+        key = self.api_key()
+        return {"Authorization": f"Bearer {key}"} if key else {}
 
     def request_body(self, sample: Sample, mode: Mode) -> dict:
         px = frame_pixels(sample)
@@ -179,7 +192,7 @@ class OpenAIBackend:
         return Generation(sample.sample_id, r.text or "", r.latency_s, r.completion_tokens)
 
     def generate(self, samples: list[Sample], mode: Mode) -> list[Generation]:
-        key = os.environ.get("OPENAI_API_KEY", "EMPTY")
+        key = self.api_key()
         with (
             ChatClient(
                 self.cfg.base_url, key, self.cfg.timeout_s, self.retries, self.backoff_s, self.cfg.concurrency

@@ -142,3 +142,13 @@ def test_hf_image_only_prompts_carry_one_image_not_the_clip(world):
     # image: one 448x252 frame = (1 temporal, 18 x 32 patches of 14 px); video: 6 frames = 3 temporal groups
     assert grids[0] == [[1, 18, 32], [1, 18, 32]]
     assert grids[-1] == [[3, 18, 32], [3, 18, 32]]
+
+
+def test_openai_backend_sends_the_key_from_its_configured_variable(monkeypatch):
+    cfg = replace(CFG, backend="openai", base_url="http://127.0.0.1:9/v1", api_key_env="P3_TEST_VLLM_KEY")
+    monkeypatch.setenv("OPENAI_API_KEY", "not-this-one")
+    monkeypatch.setenv("P3_TEST_VLLM_KEY", "s3cret")
+    assert OpenAIBackend(cfg).headers() == {"Authorization": "Bearer s3cret"}  # was always "Bearer EMPTY"
+    monkeypatch.delenv("P3_TEST_VLLM_KEY")
+    assert OpenAIBackend(cfg).headers() == {}  # no key: no header, never a made-up one
+    assert OpenAIBackend(replace(cfg, api_key_env="")).headers() == {}

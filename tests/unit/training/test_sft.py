@@ -11,12 +11,11 @@ from autodrive_p3.config import TextWarmupConfig, load_params
 from autodrive_p3.data.prompts import prompt_text
 from autodrive_p3.policy.model import load_policy
 from autodrive_p3.policy.tiny import save_tiny
+from autodrive_p3.training.resume import fingerprint, resume_point
 from autodrive_p3.training.sft import (
     IGNORE,
     P3Collator,
     build_trainer,
-    fingerprint,
-    resume_point,
     text_example,
     text_warmup,
 )
@@ -102,6 +101,46 @@ def test_text_warmup_mixes_fresh_ego_motion_into_each_batch(world, monkeypatch):
         text_warmup(model, processor, samples, cfg, "fast", seed=0)
 
 
+class _Stop(Exception):
+    pass
+
+
+@pytest.mark.parametrize("mix", [0.0, 0.5])  # with synthetic ego motion, the stream resumes where it stopped
+def test_text_warmup_killed_and_resumed_is_bit_identical(world, tmp_path, mix):
+    from autodrive_p3.config import CommandRule
+
+    root, samples, base = world
+    cfg = TextWarmupConfig(steps=5, batch_size=4, learning_rate=3e-3, ego_motion_fraction=mix)
+    rule = CommandRule(2.0, 1.0)
+    model, processor = load_policy(base)
+    full = text_warmup(model, processor, samples, cfg, "fast", seed=0, rule=rule)
+    expected = {n: p.detach().clone() for n, p in model.named_parameters()}
+
+    def die_at_3(step, row):
+        if step == 3:
+            raise _Stop
+
+    model, processor = load_policy(base)
+    with pytest.raises(_Stop):  # killed at step 3; the checkpoint of step 2 survives
+        text_warmup(
+            model,
+            processor,
+            samples,
+            cfg,
+            "fast",
+            seed=0,
+            on_step=die_at_3,
+            ckpt_dir=tmp_path,
+            save_steps=2,
+            rule=rule,
+        )
+    assert sorted(p.name for p in tmp_path.glob("warmup-*")) == ["warmup-2"]
+    model, processor = load_policy(base)
+    resumed = text_warmup(model, processor, samples, cfg, "fast", seed=0, ckpt_dir=tmp_path, save_steps=2, rule=rule)
+    assert resumed == full  # the whole history, the resumed steps included
+    assert all(torch.equal(expected[n], p.detach()) for n, p in model.named_parameters())
+
+
 def test_two_steps_change_the_parameters(world, tmp_path):
     root, samples, base = world
     model, processor = load_policy(base)
@@ -123,7 +162,10 @@ class _Crash(TrainerCallback):
 
 def test_interrupted_run_resumes_from_last_checkpoint(world, tmp_path):
     root, samples, base = world
-    cfg = trainer_cfg(save_steps=1)
+    cfg = trainer_cfg(save_steps=1, warmup_steps=0)  # a step-1 learning rate of 0 would hide a lost update
+    model, processor = load_policy(base)
+    build_trainer(model, processor, samples, cfg, tmp_path / "full", "fast", 0, root).train()
+    uninterrupted = {n: p.detach().clone() for n, p in model.named_parameters()}
     stamp = fingerprint(cfg, samples, base, {"mode": "fast"})
     ckpt = tmp_path / "ck"
     assert resume_point(ckpt, stamp) is None
@@ -136,5 +178,36 @@ def test_interrupted_run_resumes_from_last_checkpoint(world, tmp_path):
     trainer = build_trainer(model, processor, samples, cfg, ckpt, "fast", 0, root)
     trainer.train(resume_from_checkpoint=resume)
     assert trainer.state.global_step == 2
+    # The checkpoint's weights were loaded (the legacy key names used to leave all but lm_head untrained): the
+    # resumed run ends bit-identical to the uninterrupted one on CPU.
+    assert all(torch.equal(uninterrupted[n], p.detach()) for n, p in model.named_parameters())
     # Another fingerprint (changed params or data) never resumes someone else's checkpoint.
     assert resume_point(ckpt, "other") is None and not list(ckpt.glob("checkpoint-*"))
+
+
+def test_a_half_written_checkpoint_is_not_resumed(tmp_path):
+    ckpt = tmp_path / "ck"
+    assert resume_point(ckpt, "fp") is None
+    whole, partial = ckpt / "checkpoint-2", ckpt / "checkpoint-3"
+    whole.mkdir()
+    (whole / "model.safetensors").write_text("x")
+    (whole / "trainer_state.json").write_text("{}")
+    partial.mkdir()
+    (partial / "model.safetensors").write_text("x")  # killed before optimizer / RNG / trainer_state were written
+    assert resume_point(ckpt, "fp") == str(whole)
+    assert not partial.exists()
+
+
+def test_a_run_resumed_at_max_steps_trains_no_further_step(world, tmp_path):
+    from autodrive_p3.training.resume import train_or_restore
+
+    root, samples, base = world
+    cfg = trainer_cfg(max_steps=1, save_steps=1, warmup_steps=0)  # 4 samples, batch 2: an epoch outlasts max_steps
+    model, processor = load_policy(base)
+    build_trainer(model, processor, samples, cfg, tmp_path / "ck", "fast", 0, root).train()
+    done = {n: p.detach().clone() for n, p in model.named_parameters()}
+    model, processor = load_policy(base)
+    trainer = build_trainer(model, processor, samples, cfg, tmp_path / "ck", "fast", 0, root)
+    train_or_restore(trainer, str(tmp_path / "ck" / "checkpoint-1"))
+    assert trainer.state.global_step == 1  # the Trainer's loop alone ran step 2
+    assert all(torch.equal(done[n], p.detach()) for n, p in model.named_parameters())
