@@ -78,8 +78,8 @@ def test_text_warmup_lowers_the_answer_loss_deterministically(world):
 
 
 def test_text_warmup_mixes_fresh_ego_motion_into_each_batch(world, monkeypatch):
-    from autodrive_p3.data import ego_motion
     from autodrive_p3.config import CommandRule
+    from autodrive_p3.data import ego_motion
 
     root, samples, base = world
     drawn = []
