@@ -1,12 +1,13 @@
-"""The one oriented-box footprint: corner order, rotation, broadcasting, and the orders its callers keep."""
+"""Box geometry: the oriented footprint (corner order, rotation, broadcasting, callers' orders), IoU boundary."""
 
 from __future__ import annotations
 
 import math
 
 import numpy as np
+import pytest
 
-from autodrive_p3.boxes import box_corners
+from autodrive_p3.boxes import box_corners, match
 from autodrive_p3.metrics.navsim_geometry import box_corners as navsim_corners
 from autodrive_p3.world.camera import box_corners as camera_corners
 
@@ -33,3 +34,21 @@ def test_callers_reorder_the_same_corners():
     cam = camera_corners(3.0, -1.0, 0.8, 0.3, 4.5, 1.9, 1.6)
     assert np.array_equal(cam[:4, :2], fp) and np.array_equal(cam[4:, :2], fp)  # bottom four, then top four
     assert cam[:4, 2].tolist() == [0.0] * 4 and np.allclose(cam[4:, 2], 1.6)
+
+
+# True-positive boundary of the matching (IoU >= 0.5, the authors' release): A = 10 x 10, the predicted box keeps
+# A's width and the height h, so IoU = h / 10 exactly (a float with an exact binary half at h = 5).
+A = (0.0, 0.0, 10.0, 10.0)
+IOU_BOUNDARY = [
+    ((0.0, 0.0, 10.0, 4.99), 0),  # IoU 0.499: just below, no true positive
+    ((0.0, 0.0, 10.0, 5.0), 1),  # IoU 0.5 exactly: a true positive (>=, not >)
+    ((0.0, 0.0, 10.0, 5.01), 1),  # IoU 0.501: just above
+]
+
+
+@pytest.mark.parametrize(("pred", "n_tp"), IOU_BOUNDARY)
+def test_match_iou_threshold_boundary(pred, n_tp):
+    rows, cols, ious = match([pred], [A])
+    assert len(ious) == n_tp
+    if n_tp:
+        assert ious[0] == pytest.approx(pred[3] / 10.0)

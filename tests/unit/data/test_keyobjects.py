@@ -70,12 +70,16 @@ def test_object_action_without_future_uses_speed(speed, expected):
 @pytest.mark.parametrize(
     ("last", "expected"),
     [
-        ((0.0, 0.99), "stop"),  # under 1 m in 3 s
-        ((0.0, 1.0), "straight"),
-        ((2.0, 10.0), "right"),  # x >= 2 m (x is to the right)
-        ((1.999, 10.0), "straight"),
-        ((-2.0, 10.0), "left"),
-        ((-1.999, 10.0), "straight"),
+        ((0.0, 0.99), "stop"),  # 0.99 m in 3 s: just under the 1 m stop distance
+        ((0.0, 1.0), "straight"),  # exactly 1 m: moving (the stop test is strict)
+        ((0.0, 1.01), "straight"),  # just over 1 m
+        ((0.6, 0.8), "straight"),  # 1 m diagonally: the distance is Euclidean, not |y|
+        ((1.999, 10.0), "straight"),  # x just under 2 m (x is to the right)
+        ((2.0, 10.0), "right"),  # x = 2 m exactly: right (>=)
+        ((2.001, 10.0), "right"),  # just over
+        ((-1.999, 10.0), "straight"),  # x just inside -2 m
+        ((-2.0, 10.0), "left"),  # x = -2 m exactly: left (<=)
+        ((-2.001, 10.0), "left"),  # just beyond
     ],
 )
 def test_ego_command_thresholds(last, expected):

@@ -34,6 +34,49 @@ def test_footprint_is_the_reference_box():
     assert len(rr) == 32
 
 
+def _one_cell(row: int, col: int) -> np.ndarray:
+    occ = empty()
+    occ[0, :, row, col] = True
+    return occ
+
+
+# Collision box margins: the ego parked at the waypoint (0, 0) covers rows 97..104 x cols 98..101 (UniAD layout);
+# one occupied cell just outside, on and just inside each edge of the box.
+BOX_MARGINS = [
+    (96, 100, False),  # rear: one row behind the box
+    (97, 100, True),  # rear row of the box
+    (98, 100, True),  # one row inside
+    (103, 100, True),  # one row inside the front
+    (104, 100, True),  # front row
+    (105, 100, False),  # one row ahead of the box
+    (100, 97, False),  # one column left of the box
+    (100, 98, True),  # left column
+    (100, 99, True),  # one column inside
+    (100, 100, True),  # one column inside the right edge
+    (100, 101, True),  # right column
+    (100, 102, False),  # one column right of the box
+]
+
+
+@pytest.mark.parametrize(("row", "col", "hit"), BOX_MARGINS)
+def test_collision_box_margins(row, col, hit):
+    assert bool(box_collision(np.zeros((1, 6, 2)), _one_cell(row, col), "uniad").all()) is hit
+
+
+# Cell index = int(m / 0.5 + offset), truncated: the front row 104 reaches row 105 once the waypoint is 0.5 m ahead.
+FORWARD_SHIFT = [
+    (0.49, False),  # 0.98 cells: truncated to 0, the front row is still 104
+    (0.5, True),  # exactly one cell: the front row is 105
+    (0.51, True),  # just over one cell
+]
+
+
+@pytest.mark.parametrize(("y", "hit"), FORWARD_SHIFT)
+def test_collision_cell_truncation_boundary(y, hit):
+    pred = np.zeros((1, 6, 2)) + [0.0, y]
+    assert bool(box_collision(pred, _one_cell(105, 100), "uniad").all()) is hit
+
+
 def test_polygon_pixels_matches_skimage_documented_example():
     # skimage.draw.polygon(r=[1, 2, 8], c=[1, 7, 4]) as printed in scikit-image's docstring (vertices included)
     rr, cc = polygon_pixels(np.array([1, 2, 8]), np.array([1, 7, 4]))

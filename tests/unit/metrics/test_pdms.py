@@ -173,6 +173,75 @@ def test_scene(name, case, poses, version, expected):
     assert {k: got[k] for k in expected} == pytest.approx(expected)
 
 
+# Thresholds at their boundaries, scored end to end (docs/metrics.md §2.5): (id, case, poses, sub-metric, value)
+BOUNDARIES = [
+    # LK: the centre more than 0.5 m off the centreline (strict) for 20 steps (2 s) in a row
+    ("LK 0.45 m off for 4 s: just inside", base_case(y=Y0 + 0.45), straight(10), "lk", 1.0),
+    ("LK 0.5 m off for 4 s: at the bound, not more than", base_case(y=Y0 + 0.5), straight(10), "lk", 1.0),
+    ("LK 0.55 m off for 4 s: just over", base_case(y=Y0 + 0.55), straight(10), "lk", 0.0),
+    # LK duration: 0.7 m off at 5 m/s until the centre enters the intersection at x = 90 (steps there do not count)
+    ("LK 19 steps off (1.9 s), then intersection", base_case(5.0, x=79.3, y=Y0 + 0.7), straight(5), "lk", 1.0),
+    ("LK 20 steps off (2.0 s): at the bound, fails", base_case(5.0, x=78.8, y=Y0 + 0.7), straight(5), "lk", 0.0),
+    ("LK 21 steps off (2.1 s)", base_case(5.0, x=78.3, y=Y0 + 0.7), straight(5), "lk", 0.0),
+    # DDC: the worst 1 s window (11 step lengths: 1.1 v in the oncoming lane) below 2 m -> 1, below 6 m -> 0.5
+    ("DDC 1.98 m against traffic: just under 2 m", base_case(1.8, y=5.25), straight(1.8), "ddc", 1.0),
+    ("DDC 2.002 m: just over 2 m", base_case(1.82, y=5.25), straight(1.82), "ddc", 0.5),
+    ("DDC 5.995 m: just under 6 m", base_case(5.45, y=5.25), straight(5.45), "ddc", 0.5),
+    ("DDC 6.05 m: just over 6 m", base_case(5.5, y=5.25), straight(5.5), "ddc", 0.0),
+]
+
+
+@pytest.mark.parametrize("name,case,poses,key,value", BOUNDARIES, ids=[b[0] for b in BOUNDARIES])
+def test_threshold_boundary(name, case, poses, key, value):
+    assert pdms.score(case, poses, "v2")[key] == value
+
+
+# DDC exactly at a bound: no speed simulates to exactly 2 m or 6 m robustly, so the bound is moved onto the
+# scene's measured worst window instead (the comparison is strict: a window of exactly the bound is not under it).
+DDC_AT = [
+    ("DDC_COMPLIANCE", 1.82, 0.5),  # worst window == the compliance bound: 0.5, not 1
+    ("DDC_VIOLATION", 5.45, 0.0),  # worst window == the violation bound: 0, not 0.5
+]
+
+
+@pytest.mark.parametrize(("bound", "v", "ddc"), DDC_AT)
+def test_ddc_at_bound(monkeypatch, bound, v, ddc):
+    case = base_case(v, y=5.25)
+    worst = {"DDC_COMPLIANCE": 2.002, "DDC_VIOLATION": 5.995}[bound]  # 1.1 v, as in BOUNDARIES
+    geom = pdms.geometry(case)
+    states = pdms.simulated_states(case, straight(v))[None]
+    measured = _ddc_worst(geom, states)
+    assert measured == pytest.approx(worst, abs=1e-9)
+    monkeypatch.setattr(pdms, bound, measured)
+    assert pdms.score(case, straight(v), "v2")["ddc"] == ddc
+
+
+def _ddc_worst(geom, states) -> float:
+    """The worst 1 s oncoming distance of one simulated trajectory (v2: outside intersections)."""
+    from autodrive_p3.metrics import navsim_geometry as ng
+
+    coords = ng.ego_coords(states)
+    areas = ng.ego_areas(geom, states, coords)
+    step = np.linalg.norm(np.diff(coords[0, :, 4], axis=0), axis=-1)
+    onc = np.where((areas.oncoming & ~areas.centre_in_intersection)[0, 1:], step, 0.0)
+    csum = np.concatenate([[0.0, 0.0], np.cumsum(onc)])
+    return float(max(csum[i + 1] - csum[max(0, i - pdms.DDC_WINDOW)] for i in range(len(csum) - 1)))
+
+
+# EC pairs frames of one log at most 0.55 s apart (navsim infer_start_adjacent_mapping): (gap s, paired)
+EC_GAPS = [
+    (0.54, True),  # just under 0.55 s
+    (0.55, True),  # at the bound: paired (<=)
+    (0.56, False),  # just over: no previous frame
+]
+
+
+@pytest.mark.parametrize(("gap", "paired"), EC_GAPS)
+def test_extended_comfort_gap_boundary(gap, paired):
+    frames = [base_case(token="a", log_name="log", timestamp=0.0), base_case(token="b", log_name="log", timestamp=gap)]
+    assert ("b" in pdms.previous_frames(frames)) is paired
+
+
 # EP from hand-set sub-scores: (version, pred raw progress, pred multiplicative, ref raw, ref multiplicative, EP)
 EP_CASES = [
     ("v1", 20.0, 1.0, 40.0, 1.0, 0.5),  # half the reference's progress
@@ -186,6 +255,14 @@ EP_CASES = [
     ("v2", 3.0, 0.0, 4.0, 1.0, 1.0),  # v2 under 5 m: 1 even when failing
     ("v2", 60.0, 0.0, 40.0, 1.0, 1.0),  # v2 clips at 1
     ("v2", 5.0, 1.0, 5.0, 1.0, 1.0),  # exactly 5 m is not above the threshold
+    # the 5 m threshold on the best progress, the candidate at half the reference
+    ("v2", 2.5, 1.0, 4.99, 1.0, 1.0),  # best 4.99 m: just under, EP 1
+    ("v2", 2.5, 1.0, 5.0, 1.0, 1.0),  # best 5 m exactly: not above (strict), EP 1
+    ("v2", 2.5, 1.0, 5.01, 1.0, 2.5 / 5.01),  # best 5.01 m: just above, normalised
+    ("v1", 2.5, 1.0, 4.99, 1.0, 1.0),  # v1, just under
+    ("v1", 2.5, 1.0, 5.0, 1.0, 1.0),  # v1, at: not above
+    ("v1", 2.5, 1.0, 5.01, 1.0, 2.5 / 5.01),  # v1, just above
+    ("v1", 2.5, 0.0, 5.0, 1.0, 0.0),  # v1, at, failing proposal: 0 (the under-threshold rule)
 ]
 
 
@@ -197,6 +274,31 @@ def test_ep_rules(version, raw, mult, ref_raw, ref_mult, ep):
     sub["progress"] = np.array([raw])
     ref = {k: 1.0 for k in names} | {names[0]: ref_mult, "progress": ref_raw}
     assert pdms._finalise(sub, ref, 0, version)["ep"] == pytest.approx(ep)
+
+
+ONES = {"v1": dict.fromkeys(pdms.KEYS["v1"], 1.0), "v2": dict.fromkeys(pdms.KEYS["v2"], 1.0)}
+# The weighted average (docs/metrics.md §2.1) with one sub-metric set: (version, changes, EC or None, score)
+WEIGHT_CASES = [
+    ("v1", {"ep": 0.0}, None, 7 / 12),  # v1 EP weight 5 of 12
+    ("v1", {"ttc": 0.0}, None, 7 / 12),  # v1 TTC weight 5 of 12
+    ("v1", {"comfort": 0.0}, None, 10 / 12),  # v1 comfort weight 2 of 12
+    ("v1", {"ddc": 0.0}, None, 1.0),  # v1 DDC is reported with weight 0, not a multiplier
+    ("v1", {"dac": 0.5}, None, 0.5),  # NC and DAC multiply
+    ("v2", {"ep": 0.0}, None, 9 / 14),  # v2 EP weight 5 of 14 without EC
+    ("v2", {"lk": 0.0}, None, 12 / 14),  # v2 LK weight 2 of 14
+    ("v2", {"hc": 0.0}, None, 12 / 14),  # v2 HC weight 2 of 14
+    ("v2", {"ddc": 0.5, "tlc": 1.0}, None, 0.5),  # DDC multiplies in v2
+    ("v2", {}, 0.0, 14 / 16),  # EC 0 with its weight 2: 14 of 16
+    ("v2", {}, 1.0, 1.0),  # EC 1: 16 of 16
+    ("v2", {"ttc": 0.0}, 1.0, 11 / 16),  # TTC 0, EC 1: (5 + 2 + 2 + 2) / 16
+    ("v2", {"ttc": 0.0}, 0.0, 9 / 16),  # TTC 0, EC 0: (5 + 2 + 2) / 16
+    ("v2", {"ttc": 0.0}, math.nan, 9 / 14),  # no previous frame: EC's weight is dropped
+]
+
+
+@pytest.mark.parametrize(("version", "changes", "ec", "expected"), WEIGHT_CASES)
+def test_score_weights(version, changes, ec, expected):
+    assert pdms._combine(ONES[version] | changes, version, ec) == pytest.approx(expected, abs=1e-12)
 
 
 def test_ep_scenes_and_threshold():
@@ -324,6 +426,15 @@ def test_extended_comfort_and_aggregation():
     assert agg["ec"] == 0.0 and agg["n"] == 2 and agg["score"] == pytest.approx((rows[0]["score"] + f1["score"]) / 2)
     with pytest.raises(ValueError, match="0.55"):
         extended_comfort(np.zeros((41, 11)), np.zeros((41, 11)), 1.0)
+
+
+def test_extended_comfort_weight_end_to_end():
+    # the next frame's plan speeds up from 10 to 12 m/s: every sub-metric 1 but EC 0, so the score is 14 / 16
+    first = base_case(token="f0", log_name="log", timestamp=100.0)
+    second = base_case(token="f1", x=5.0, log_name="log", timestamp=100.5)
+    f1 = pdms.score_dataset([first, second], {"f0": straight(10), "f1": straight(12)})[1]
+    assert f1["ec"] == 0.0 and all(f1[k] == 1.0 for k in pdms.KEYS["v2"] if k != "score")
+    assert f1["score"] == pytest.approx(14 / 16, abs=1e-12)
 
 
 def _literal_lateral(x0, v, kappa):

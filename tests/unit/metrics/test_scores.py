@@ -92,6 +92,21 @@ def test_threshold_is_a_parameter():
     assert perception_score([A_FAR], [A], iou_threshold=0.2) == pytest.approx(0.25)
 
 
+# The true-positive boundary IoU >= 0.5 through both scores. A = 10 x 10; the predicted box keeps A's width, so
+# IoU = height / 10 and a TP scores IoU * (0.5 P + 0.5 R) = IoU (perception), IoU (prediction, same action).
+IOU_BOUNDARY = [
+    ((0.0, 0.0, 10.0, 4.99), 0.0),  # IoU 0.499: just below the threshold, no TP
+    ((0.0, 0.0, 10.0, 5.0), 0.5),  # IoU 0.5 exactly: a TP (>=, not >)
+    ((0.0, 0.0, 10.0, 5.01), 0.501),  # IoU 0.501: just above
+]
+
+
+@pytest.mark.parametrize(("pred", "score"), IOU_BOUNDARY)
+def test_iou_threshold_boundary(pred, score):
+    assert perception_score([pred], [A]) == pytest.approx(score)
+    assert prediction_score([pred], ["stop"], [A], ["stop"]) == pytest.approx(score)
+
+
 PREDICTION_CASES = [
     # both empty
     ([], [], [], [], 1.0),

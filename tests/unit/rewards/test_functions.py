@@ -255,3 +255,20 @@ def test_pdms_reward_in_worker_processes():
 def test_build_rewards_passes_the_pdms_processes():
     funcs, _ = build_rewards(_cfg(), pdms_cases={"c1": {"token": "c1"}}, pdms_processes=3)
     assert funcs[-1].__name__ == "pdms" and funcs[-1].processes == 3
+
+
+# The rewards' IoU >= 0.5 boundary end to end (text -> parse -> match): the car's box 50 x 60 is cut to the height
+# h, so IoU = h / 60; the pedestrian stays exact (IoU 1). With both TPs, perception = mean IoU = (1 + h / 60) / 2.
+CAR_CUT = [
+    (29.94, 0.5),  # IoU 0.499: just below, the car is no TP: mean IoU 1 x (0.5 P + 0.5 R) = 1 x (1/4 + 1/4)
+    (30.0, 0.75),  # IoU 0.5 exactly: a TP (>=, not >): mean IoU 0.75, P = R = 1
+    (30.06, 0.7505),  # IoU 0.501: just above
+]
+
+
+@pytest.mark.parametrize(("height", "perception"), CAR_CUT)
+def test_iou_threshold_boundary(height, perception):
+    car = dict(KEY_OBJECTS[0], bbox_2d=[10.0, 20.0, 60.0, 20.0 + height])
+    objs = [car, KEY_OBJECTS[1]]
+    text = answer([{"bbox_2d": o["bbox_2d"], "label": o["label"]} for o in objs])
+    assert PerceptionReward()([text], **columns(1)) == pytest.approx([perception])

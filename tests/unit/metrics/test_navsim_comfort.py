@@ -1,0 +1,103 @@
+"""NAVSIM comfort bounds at their boundaries: every nuPlan v1 bound (strict) just inside, at and just outside, and
+the v2 extended-comfort RMS limits (inclusive). Signals are chosen so the Savitzky-Golay filters reproduce them
+exactly (constants, lines, parabolas: degree <= the filter's), after the scorer's rounding to 8 decimals."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from autodrive_p3.metrics import navsim_comfort as nc
+from autodrive_p3.metrics import navsim_sim as sim
+from autodrive_p3.metrics.navsim_comfort import comfort_checks_v1, extended_comfort
+
+_t = np.arange(41) * 0.1
+CHECKS = ("lon_accel", "lat_accel", "jerk", "lon_jerk", "yaw_accel", "yaw_rate")  # comfort_checks_v1 columns
+
+
+def _states(**cols) -> np.ndarray:
+    s = np.zeros((1, 41, 11))
+    for k, v in cols.items():
+        s[0, :, {"ax": sim.AX, "ay": sim.AY, "h": sim.H}[k]] = v
+    return s
+
+
+def _ramp(peak: float) -> np.ndarray:
+    """A rising acceleration whose filtered jerk peaks at ``peak``. The jerk filters (window 8, then 41) do not
+    reproduce a line exactly (the even window shifts the fit half a step, and 'interp' refits the edges), so the
+    unit ramp's filtered peak is measured and scaled; the exact-bound case is checked on the comparison below."""
+    unit = np.abs(nc._sg(nc._sg(_t[None], 8, 2), 41, 2, deriv=1)).max()
+    return _t * peak / unit
+
+
+# (check, states, passes): the check's column only (a signal built for one bound may break another)
+BOUNDS_V1 = [
+    ("lon_accel", _states(ax=2.39), True),  # 2.39 m/s^2: just under the 2.40 maximum
+    ("lon_accel", _states(ax=2.40), False),  # at 2.40: the bound is strict
+    ("lon_accel", _states(ax=2.41), False),  # above
+    ("lon_accel", _states(ax=-4.04), True),  # braking -4.04: just inside the -4.05 minimum
+    ("lon_accel", _states(ax=-4.05), False),  # at -4.05: strict
+    ("lon_accel", _states(ax=-4.06), False),  # beyond
+    ("lat_accel", _states(ay=4.88), True),  # |lat| 4.88: just under 4.89
+    ("lat_accel", _states(ay=4.89), False),  # at 4.89: strict
+    ("lat_accel", _states(ay=-4.90), False),  # beyond, the other side
+    ("jerk", _states(ay=_ramp(8.36)), True),  # peak |jerk| 8.36 m/s^3: just under 8.37
+    ("jerk", _states(ay=_ramp(8.38)), False),  # peak 8.38: above
+    ("lon_jerk", _states(ax=_ramp(4.12)), True),  # peak lon jerk 4.12: just under 4.13
+    ("lon_jerk", _states(ax=-_ramp(4.14)), False),  # peak -4.14: beyond, negative
+    ("yaw_accel", _states(h=0.5 * 1.92 * _t**2), True),  # yaw accel 1.92 rad/s^2: just under 1.93
+    ("yaw_accel", _states(h=0.5 * 1.93 * _t**2), False),  # at 1.93: strict
+    ("yaw_accel", _states(h=0.5 * 1.94 * _t**2), False),  # above
+    ("yaw_rate", _states(h=0.94 * _t), True),  # yaw rate 0.94 rad/s: just under 0.95
+    ("yaw_rate", _states(h=0.95 * _t), False),  # at 0.95: strict
+    ("yaw_rate", _states(h=-0.96 * _t), False),  # beyond, turning right
+]
+
+
+@pytest.mark.parametrize(
+    ("check", "states", "passes"), BOUNDS_V1, ids=[f"{c[0]}-{i}" for i, c in enumerate(BOUNDS_V1)]
+)
+def test_v1_bound(check, states, passes):
+    assert bool(comfort_checks_v1(states)[0, CHECKS.index(check)]) is passes
+
+
+# The filtered jerk exactly at its bound, as the comparison sees it (no signal filters to exactly 8.37 or 4.13).
+JERK_AT = [
+    ("jerk", nc.MAX_ABS_MAG_JERK, False),  # |jerk| = 8.37: strict, fails
+    ("jerk", -nc.MAX_ABS_MAG_JERK, False),  # -8.37: fails
+    ("lon_jerk", nc.MAX_ABS_LON_JERK, False),  # lon jerk = 4.13: strict, fails
+    ("lon_jerk", -nc.MAX_ABS_LON_JERK, False),  # -4.13: fails
+]
+
+
+@pytest.mark.parametrize(("check", "value", "passes"), JERK_AT)
+def test_jerk_at_bound(check, value, passes):
+    bound = nc.MAX_ABS_MAG_JERK if check == "jerk" else nc.MAX_ABS_LON_JERK
+    assert bool(nc._within(np.full((1, 41), value), -bound, bound)[0]) is passes
+
+
+def _ec_pair(feature: str, delta: float) -> tuple[np.ndarray, np.ndarray]:
+    """(current, previous) (41, 11) whose overlap differs by a constant ``delta`` in one EC feature only."""
+    cur, prev = np.zeros((41, 11)), np.zeros((41, 11))
+    if feature == "acceleration":  # |a| differs by delta: RMS delta (jerk 0 in both)
+        cur[:, sim.AX] = 1.0 + delta
+        prev[:, sim.AX] = 1.0
+    else:  # yaw rate differs by delta (yaw accel 0 in both)
+        cur[:, sim.H] = delta * _t
+    return cur, prev
+
+
+# (feature, RMS difference, EC): the limits are inclusive (RMS <= limit passes)
+EC_BOUNDS = [
+    ("acceleration", 0.69, 1.0),  # |a| RMS difference 0.69: under the 0.7 limit
+    ("acceleration", 0.70, 1.0),  # at 0.7: still comfortable (<=)
+    ("acceleration", 0.71, 0.0),  # above
+    ("yaw_rate", 0.09, 1.0),  # yaw-rate RMS difference 0.09: under the 0.1 limit
+    ("yaw_rate", 0.10, 1.0),  # at 0.1: still comfortable (<=)
+    ("yaw_rate", 0.11, 0.0),  # above
+]
+
+
+@pytest.mark.parametrize(("feature", "delta", "ec"), EC_BOUNDS)
+def test_extended_comfort_bound(feature, delta, ec):
+    assert extended_comfort(*_ec_pair(feature, delta)) == ec
