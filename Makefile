@@ -20,7 +20,7 @@ export PREFECT_HOME ?= $(CURDIR)/.prefect
 # dvc.yaml stage commands say `python -m stages.<name>`: that must be the venv's python.
 export PATH := $(CURDIR)/$(BIN):$(PATH)
 
-.PHONY: setup repro test test-all test-gpu quality format bench mlflow-ui prefect-ui clean
+.PHONY: setup repro test test-all test-gpu quality format bench mutate mlflow-ui prefect-ui clean
 
 setup: $(STAMP)
 
@@ -54,6 +54,16 @@ format: setup
 bench: setup
 	for b in benchmarks/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
 
+# Mutation testing (docs/mutation.md): mutmut on metrics/, rewards/, answer.py and boxes.py ([tool.mutmut] in
+# pyproject.toml), each mutant against the unit tests that cover it. The whole scope is ~5,100 mutants, more than
+# one sitting on 2 cores, so a run is time-boxed (MUTATE_TIMEOUT, stopped with SIGINT) and the next run resumes
+# from the results kept in mutants/. MUTANTS narrows it: make mutate MUTANTS='autodrive_p3.metrics.scores*'
+MUTANTS ?= *
+MUTATE_TIMEOUT ?= 28m
+mutate: setup
+	-timeout -s INT $(MUTATE_TIMEOUT) $(BIN)/mutmut run --max-children 2 '$(MUTANTS)'
+	$(BIN)/python benchmarks/mutation_score.py '$(MUTANTS)'
+
 mlflow-ui: setup
 	$(BIN)/mlflow ui --host 127.0.0.1 --port 5000 --workers 1 --backend-store-uri "$$($(BIN)/python -m autodrive_p3.tracking)"
 
@@ -61,4 +71,4 @@ prefect-ui: setup
 	$(BIN)/prefect server start --host 127.0.0.1 --port 4200
 
 clean:
-	rm -rf .pytest_cache .ruff_cache
+	rm -rf .pytest_cache .ruff_cache mutants

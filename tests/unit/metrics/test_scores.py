@@ -90,6 +90,8 @@ def test_hungarian_is_optimal_not_greedy():
 def test_threshold_is_a_parameter():
     # IoU 0.25 is a true positive at threshold 0.2
     assert perception_score([A_FAR], [A], iou_threshold=0.2) == pytest.approx(0.25)
+    # ... in the prediction score too (mutmut survivor: the threshold was not passed on to the matching)
+    assert prediction_score([A_FAR], ["stop"], [A], ["stop"], iou_threshold=0.2) == pytest.approx(0.25)
 
 
 # The true-positive boundary IoU >= 0.5 through both scores. A = 10 x 10; the predicted box keeps A's width, so
@@ -152,7 +154,8 @@ def test_planning(pred, score):
 
 
 def test_planning_waypoint_mismatch_raises():
-    with pytest.raises(ValueError, match="waypoints"):
+    # the message names both counts (mutmut survivors: shape[1] instead of shape[0] in it)
+    with pytest.raises(ValueError, match="planning: 5 predicted waypoints for 6 ground-truth ones"):
         planning_score(GT6[:5], GT6, l2_max=5.0)
 
 
