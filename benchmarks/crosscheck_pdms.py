@@ -17,6 +17,16 @@ lateral offsets, off-road swerves, straight lines at objects (collisions) and ra
 
 Prints, per mode, the fraction of trajectories whose sub-score equals navsim's (|d| <= 1e-6) and the max |d|, and
 (v2) the max difference of the simulated ego states. Measured figures: docs/pdms.md.
+
+Regression fixtures (tests/fixtures/reference/README.md): ``--write-fixtures DIR`` scores the fixture cases
+(``fixture_cases``: a dozen hand-built and random scenes, stored whole) and trajectories with navsim and writes
+``DIR/pdms_navsim-<v1.1|main>.json``; ``tests/unit/metrics/test_reference_fixtures.py`` then requires our scorer
+to equal it to 1e-9. Without navsim, ``--write-fixtures DIR --self-regression`` freezes OUR scorer's outputs
+instead (``DIR/pdms_self.json``, labelled ``cross_checked: false``):
+
+    PYTHONPATH=src:.:<navsim>:<nuplan-devkit> python benchmarks/crosscheck_pdms.py \
+        --write-fixtures tests/fixtures/reference
+    .venv/bin/python benchmarks/crosscheck_pdms.py --write-fixtures tests/fixtures/reference --self-regression
 """
 
 from __future__ import annotations
@@ -25,6 +35,8 @@ import argparse
 import glob
 import importlib
 import json
+import platform
+import subprocess
 import sys
 import time
 import warnings
@@ -34,6 +46,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the test scenes
 from autodrive_p3.metrics import pdms  # noqa: E402
+from tests.fixtures.reference import PDMS_SCHEMA, write  # noqa: E402
 
 T = 0.5 * np.arange(1, 9)
 TOL = 1e-6
@@ -289,14 +302,146 @@ def default_cases(paths: list[str], scenes: bool) -> list[dict]:
     return cases
 
 
+# Fixture cases: the hand-built scenes (test_pdms.SCENES / HUMAN ids) that put a sub-metric at 0 or 0.5, and random
+# cases with objects; trajectories kept per case (names of ``trajectories``; "aim" = the first aim at an object).
+FIXTURE_SCENES = (
+    "parked car ahead: stopped track, at fault",
+    "traffic cone ahead: static object, NC 0.5",
+    "side contact while straddling lanes: at fault",
+    "oncoming lane at 3 m/s: 3.3 m per second",
+    "oncoming side of an intersection: not in v2",
+    "enters a red on-route lane connector",
+    "closing on a slower car: TTC 0 within 5 s (v1)",
+    "0.7 m off the centreline for 4 s",
+    "human drove off-road too: DAC, DDC, LK flip to 1",
+    "synthetic scene: no filter",
+)
+FIXTURE_SEEDS = (1, 3, 7)
+FIXTURE_TRAJECTORIES = (
+    "human", "pdm", "speed0.0", "speed0.5", "speed1.5", "lat-3.5", "lat1.0", "swerve-12.0", "swerve12.0", "aim",
+    "rand0", "rand1",
+)  # fmt: skip
+
+
+def fixture_cases() -> list[dict]:
+    """The cases of the regression fixtures (tokens ``scene:<id>`` and ``rand<seed>``)."""
+    from tests.unit.metrics.pdms_scenes import random_case
+    from tests.unit.metrics.test_pdms import HUMAN, SCENES
+
+    by_name = {s[0]: s[1] for s in SCENES + HUMAN}
+    return [dict(by_name[n], token=f"scene:{n}") for n in FIXTURE_SCENES] + [random_case(s)[0] for s in FIXTURE_SEEDS]
+
+
+def fixture_trajectories(case: dict, seed: int = 0) -> dict[str, np.ndarray]:
+    named = trajectories(case, np.random.default_rng(seed), n_random=2)
+    aims = [k for k in named if k.startswith("aim_")]
+    if aims:
+        named["aim"] = named[aims[0]]
+    return {k: named[k] for k in FIXTURE_TRAJECTORIES if k in named}
+
+
+def fixture_log() -> list[dict]:
+    """Three consecutive frames of one log (0.5 s apart) for v2 extended comfort, and a fourth in another log."""
+    from tests.unit.metrics.pdms_scenes import base_case
+
+    frames = [base_case(token=f"log:f{i}", x=5.0 * i, log_name="log", timestamp=100.0 + 0.5 * i) for i in range(3)]
+    return frames + [base_case(token="other:g0", log_name="other", timestamp=100.5)]
+
+
+FIXTURE_LOG_RUNS = {  # run name -> the trajectory of each frame (f0, f1, f2, g0), names of ``fixture_trajectories``
+    "steady": ("human", "human", "human", "human"),
+    "brakes then swerves": ("human", "speed0.5", "lat1.0", "speed0.0"),
+}
+
+
+def _commit(path: str = ".") -> str:
+    try:
+        out = subprocess.run(["git", "-C", path, "rev-parse", "HEAD"], capture_output=True, text=True, check=True)
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return out.stdout.strip()
+
+
+def write_fixtures(out_dir: Path, ns: dict | None) -> Path:
+    """Score the fixture cases with navsim (``ns``) or, when ``ns`` is None, with our scorer; write the JSON."""
+    import scipy
+    import shapely
+
+    cases = fixture_cases()
+    rows = []
+    modes = None
+    for case in cases:
+        ref = Reference(ns, case) if ns is not None else None
+        if ref is not None:
+            modes = (("v2", False), ("v2", True)) if ref.v2 else (("v1", False),)
+        else:
+            modes = (("v1", False), ("v2", False), ("v2", True))
+        for name, poses in fixture_trajectories(case).items():
+            expected = {}
+            for version, hpf in modes:
+                mode = f"{version}_hpf" if hpf else version
+                if ref is not None:
+                    expected[mode] = ref.score(poses, hpf)[0]
+                else:
+                    expected[mode] = pdms.score(case, poses, version, human_penalty_filter=hpf)
+            rows.append({"token": case["token"], "trajectory": name, "poses": poses, "expected": expected})
+    datasets = []
+    if ns is None:  # the dataset aggregation (EC) is frozen from our scorer only (the cross-check does not run it)
+        log = fixture_log()
+        for run, names in FIXTURE_LOG_RUNS.items():
+            poses = {c["token"]: fixture_trajectories(c)[n] for c, n in zip(log, names, strict=True)}
+            for hpf in (False, True):
+                got = pdms.score_dataset(log, poses, "v2", human_penalty_filter=hpf)
+                datasets.append({"run": run, "human_penalty_filter": hpf, "poses": poses, "expected": got})
+        cases = cases + log
+    if ns is None:
+        name, source = (
+            "pdms_self.json",
+            {
+                "scorer": "autodrive_p3.metrics.pdms (self-regression, not yet cross-checked against navsim)",
+                "cross_checked": False,
+            },
+        )
+    else:
+        tag = "main" if modes[0][0] == "v2" else "v1.1"
+        name, source = (
+            f"pdms_navsim-{tag}.json",
+            {
+                "scorer": f"navsim {tag} navsim.evaluate.pdm_score.pdm_score",
+                "cross_checked": True,
+                "navsim_commit": _commit(str(Path(ns["ps"].__file__).parent)),
+            },
+        )
+    source |= {
+        "commit": _commit(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "shapely": shapely.__version__,
+        "scipy": scipy.__version__,
+        "command": " ".join(["python", *sys.argv]),
+    }
+    path = out_dir / name
+    write(path, {"schema": PDMS_SCHEMA, "source": source, "cases": cases, "scores": rows, "datasets": datasets})
+    return path
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", nargs="*", default=sorted(glob.glob("data/world/navsim/metric_cases/*.jsonl")))
     ap.add_argument("--scenes", action="store_true", help="also the hand-built test scenes and random cases")
     ap.add_argument("--limit", type=int, default=None, help="first N cases only")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--write-fixtures", type=Path, default=None, metavar="DIR", help="write regression fixtures")
+    ap.add_argument("--self-regression", action="store_true", help="with --write-fixtures: OUR scorer's outputs")
     args = ap.parse_args()
     ns, why = _import_reference()
+    if args.write_fixtures is not None:
+        if ns is None and not args.self_regression:
+            sys.exit(f"crosscheck_pdms: navsim not importable ({why}); pass --self-regression to freeze ours instead")
+        warnings.filterwarnings("ignore")
+        path = write_fixtures(args.write_fixtures, None if args.self_regression else ns)
+        print(f"crosscheck_pdms: wrote {path} ({path.stat().st_size} bytes)")
+        return
     if ns is None:
         print(f"crosscheck_pdms: skipped, navsim / nuplan-devkit not importable ({why})")
         return
