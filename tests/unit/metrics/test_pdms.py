@@ -188,6 +188,11 @@ BOUNDARIES = [
     ("DDC 2.002 m: just over 2 m", base_case(1.82, y=5.25), straight(1.82), "ddc", 0.5),
     ("DDC 5.995 m: just under 6 m", base_case(5.45, y=5.25), straight(5.45), "ddc", 0.5),
     ("DDC 6.05 m: just over 6 m", base_case(5.5, y=5.25), straight(5.5), "ddc", 0.0),
+    # DAC and the ego box (Pacifica, 2.297 m wide): the right corners 1.1485 m right of the rear axle, the road's
+    # right edge at y = -3.5; containment is strict, so a corner on the edge is off the drivable area
+    ("DAC right corners 1 cm inside the edge", base_case(y=-3.5 + 2.297 / 2 + 0.01), straight(10), "dac", 1.0),
+    ("DAC right corners on the edge: off-road", base_case(y=-3.5 + 2.297 / 2), straight(10), "dac", 0.0),
+    ("DAC right corners 1 cm over the edge", base_case(y=-3.5 + 2.297 / 2 - 0.01), straight(10), "dac", 0.0),
 ]
 
 
