@@ -14,8 +14,8 @@ from collections.abc import Callable
 from pathlib import Path
 
 from autodrive_p3.config import BuildDataConfig
-from autodrive_p3.data.navsim import build_navsim
 from autodrive_p3.data.common import Build, Rules
+from autodrive_p3.data.navsim import build_navsim
 from autodrive_p3.data.nuscenes import build_nuscenes
 from autodrive_p3.data.occupancy import write_occupancy
 from autodrive_p3.data.store import write_samples
@@ -76,7 +76,8 @@ def nuscenes_to_files(
     """Build every ``{P3 split: devkit split}`` of a nuScenes dataroot into one samples file + its collision GT."""
     shutil.rmtree(frames_dir, ignore_errors=True)
     builds = [
-        build_nuscenes(dataroot, version, s, frames_dir, rules, label, progress, workers) for label, s in splits.items()
+        build_nuscenes(dataroot, version, s, frames_dir, rules, label, progress, workers)
+        for label, s in splits.items()
     ]
     build = _merge(builds)
     build.samples = hold_out_val(build.samples, val_fraction, seed)

@@ -109,9 +109,11 @@ def synthetic_samples(n: int, source: str, rng: np.random.Generator, rule: Comma
         i0 = int(m["i0"])
         fut = [i0 + k * (i + 1) for i in range(horizon)]
         # nuScenes: 6 past key frames (-3.0 .. -0.5 s); NAVSIM: 3 past + the current pose (-1.5 .. 0 s)
-        past = [i0 - k * (n_hist - i) for i in range(n_hist)] if source == "nuscenes" else [
-            i0 - k * (n_hist - 1 - i) for i in range(n_hist)
-        ]
+        past = (
+            [i0 - k * (n_hist - i) for i in range(n_hist)]
+            if source == "nuscenes"
+            else [i0 - k * (n_hist - 1 - i) for i in range(n_hist)]
+        )
         future = [(_r(m["x"][i]), _r(m["y"][i])) for i in fut]
         v, a, w = float(m["speed"][i0]), float(m["acc"][i0]), float(m["omega"][i0])
         out.append(

@@ -44,7 +44,6 @@ MERGE = 2
 TEMPORAL_PATCH = 2
 
 
-
 # The paper's prompt, sentence by sentence (appendix "Prompts"); "You current" is the paper's wording.
 _INTRO = (
     "You are an expert driving assistant. As an expert driving assistant, analyze the {seconds}-second driving "
@@ -136,7 +135,9 @@ def clip_metadata(frames: list[Image.Image]) -> VideoMetadata:
     """2 fps metadata for a clip, every frame sampled (``second_per_grid_ts`` = 2 frames / 2 fps = 1 s)."""
     n = len(frames)
     w, h = frames[0].size
-    return VideoMetadata(total_num_frames=n, fps=FPS, width=w, height=h, duration=n / FPS, frames_indices=list(range(n)))
+    return VideoMetadata(
+        total_num_frames=n, fps=FPS, width=w, height=h, duration=n / FPS, frames_indices=list(range(n))
+    )
 
 
 def video_kwargs(clips: list[list[Image.Image]]) -> dict[str, Any]:
@@ -160,9 +161,7 @@ def encode_clips(processor, conversations: list[list[dict]], clips: list[list[Im
     ``generation``: end with the assistant prompt and pad on the left (for ``generate``); else the conversations
     are complete and padded on the right (for training).
     """
-    texts = [
-        processor.apply_chat_template(c, tokenize=False, add_generation_prompt=generation) for c in conversations
-    ]
+    texts = [processor.apply_chat_template(c, tokenize=False, add_generation_prompt=generation) for c in conversations]
     processor.tokenizer.padding_side = "left" if generation else "right"
     return processor(text=texts, videos=clips, videos_kwargs=video_kwargs(clips), padding=True, return_tensors="pt")
 

@@ -33,7 +33,8 @@ POSITION_SIDES = ("Left", "Front", "Right")
 PAPER: dict[str, dict[str, Any]] = {
     "nuscenes": {
         "frames": {"train": 19284, "test": 6019},
-        "objects_per_frame": dict(zip(PER_FRAME_BINS, (8187, 9926, 5121, 1081, 76, 12), strict=True)) | {"average": 0.97},
+        "objects_per_frame": dict(zip(PER_FRAME_BINS, (8187, 9926, 5121, 1081, 76, 12), strict=True))
+        | {"average": 0.97},
         "commands": {"left": 1299, "right": 1627, "stop": 4919, "straight": 16558},
     },
     "navsim": {

@@ -139,4 +139,3 @@ def show(sample_id: str, data_dir: Path, world_dir: Path | None, version: str, o
         else:
             traj = navsim_trajectory_pixels(sample, root)
     return render(sample, out or Path("reports") / "show" / f"{sample_id}.png", traj)
-

@@ -8,8 +8,9 @@ import shutil
 import numpy as np
 import pytest
 
-from autodrive_p3.data.images import ImageError
 from autodrive_p3.config import ActionRule, CommandRule, KeyObjectRule
+from autodrive_p3.data.common import Rules
+from autodrive_p3.data.images import ImageError
 from autodrive_p3.data.navsim import (
     DatasetError,
     UnsafePickleError,
@@ -17,7 +18,6 @@ from autodrive_p3.data.navsim import (
     crop_boxes,
     load_log,
 )
-from autodrive_p3.data.common import Rules
 from tests.fixtures import navsim_tiny as fx
 
 RULES = Rules(

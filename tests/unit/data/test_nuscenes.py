@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from autodrive_p3.data.images import ImageError
 from autodrive_p3.config import ActionRule, CommandRule, KeyObjectRule
 from autodrive_p3.data.common import DatasetError, Rules
+from autodrive_p3.data.images import ImageError
 from autodrive_p3.data.nuscenes import build_nuscenes
 from autodrive_p3.data.occupancy import read_occupancy, write_occupancy
 from autodrive_p3.frames import answer_to_navsim, global_to_local, local_to_global, navsim_to_answer

@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 import torch
 
-from autodrive_p3.config import load_params
 from autodrive_p3.answer import target_text
+from autodrive_p3.config import load_params
 from autodrive_p3.data.prompts import PromptError, encode, messages, prompt_text, visual_tokens
 from autodrive_p3.policy.tiny import build_processor, train_tokenizer
 from tests.factories import make_sample

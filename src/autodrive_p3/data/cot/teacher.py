@@ -35,8 +35,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
-from autodrive_p3.data.cot.prompts import perception_answer, planning_answer, prediction_answer
 from autodrive_p3.answer import PerceivedObject
+from autodrive_p3.data.cot.prompts import perception_answer, planning_answer, prediction_answer
 from autodrive_p3.types import STEP_S, Sample
 
 

@@ -30,9 +30,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from autodrive_p3.data.cot.teacher import Perceived
 from autodrive_p3.answer import P3Answer, ParseFailure, PerceivedObject, parse, parse_section
 from autodrive_p3.boxes import iou_matrix, match
+from autodrive_p3.data.cot.teacher import Perceived
 from autodrive_p3.types import CLASSES, Sample
 
 _STAGE1_RE = re.compile(r"\A\s*<think>(.*?)</think>\s*<answer>(.*?)</answer>\s*\Z", re.DOTALL)

@@ -49,12 +49,16 @@ PERCEPTION_CASES = [
     (_stage1('[{"bbox_2d": [50, 100, 100, 150], "label": "car"}]'), "perception:boxes"),
     # right boxes, wrong label
     (
-        _stage1('[{"bbox_2d": [50, 100, 100, 150], "label": "car"}, {"bbox_2d": [110, 100, 160, 150], "label": "bus"}]'),
+        _stage1(
+            '[{"bbox_2d": [50, 100, 100, 150], "label": "car"}, {"bbox_2d": [110, 100, 160, 150], "label": "bus"}]'
+        ),
         "perception:labels",
     ),
     # boxes shifted below the IoU threshold
     (
-        _stage1('[{"bbox_2d": [80, 100, 130, 150], "label": "car"}, {"bbox_2d": [140, 100, 190, 150], "label": "pedestrian"}]'),
+        _stage1(
+            '[{"bbox_2d": [80, 100, 130, 150], "label": "car"}, {"bbox_2d": [140, 100, 190, 150], "label": "pedestrian"}]'  # noqa: E501
+        ),
         "perception:boxes",
     ),
 ]
