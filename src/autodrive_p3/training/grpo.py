@@ -379,52 +379,7 @@ def params_rewards(params: Params, pdms_cases: dict[str, dict] | None = None) ->
     PDMS term (NAVSIM, with ``pdms_cases``) scores a batch's trajectories in ``grpo.pdms_workers`` processes."""
     from autodrive_p3.rewards import build_rewards
 
-    funcs, weights = build_rewards(params.rewards, pdms_cases=pdms_cases)
-    funcs = [ParallelReward(f, params.grpo.pdms_workers) if f.__name__ == "pdms" else f for f in funcs]
-    return funcs, weights
-
-
-_WORKER_REWARD: Callable | None = None  # the reward a PDMS worker process scores with (set once per process)
-
-
-def _init_worker(reward: Callable) -> None:
-    global _WORKER_REWARD
-    _WORKER_REWARD = reward
-
-
-def _score_rows(task: tuple[list[Any], dict[str, list[Any]]]) -> list[float | None]:
-    completions, columns = task
-    return _WORKER_REWARD(completions, **columns)
-
-
-class ParallelReward:
-    """A per-row reward (the NAVSIM PDMS term) spread over ``workers`` processes; the same scores as ``reward``.
-
-    Rows are scored one trajectory per scorer call, as before; only the rows of a batch are split across
-    processes. ``reward`` (with its metric cases) is sent to each worker once, then only the rows' ``columns``.
-    """
-
-    def __init__(self, reward: Callable, workers: int, columns: Sequence[str] = ("source", "metric_ref", "future")):
-        self.reward, self.workers, self.columns = reward, workers, tuple(columns)
-        self.__name__ = reward.__name__
-        self._pool = None
-
-    def __call__(self, completions: Sequence[Any], **kwargs: Any) -> list[float | None]:
-        n = len(completions)
-        if self.workers <= 1 or n < 2:
-            return self.reward(completions, **kwargs)
-        if self._pool is None:
-            from concurrent.futures import ProcessPoolExecutor
-
-            self._pool = ProcessPoolExecutor(self.workers, initializer=_init_worker, initargs=(self.reward,))
-        cols = {c: kwargs[c] for c in self.columns if kwargs.get(c) is not None}
-        k = -(-n // self.workers)
-        parts = [range(i, min(i + k, n)) for i in range(0, n, k)]
-        tasks = [([completions[i] for i in r], {c: [v[i] for i in r] for c, v in cols.items()}) for r in parts]
-        return [x for part in self._pool.map(_score_rows, tasks) for x in part]
-
-    def __getstate__(self) -> dict[str, Any]:  # a pool does not pickle: a copy starts its own
-        return {**self.__dict__, "_pool": None}
+    return build_rewards(params.rewards, pdms_cases=pdms_cases, pdms_processes=params.grpo.pdms_workers)
 
 
 def grpo_args(

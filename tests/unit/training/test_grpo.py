@@ -255,26 +255,18 @@ def test_default_rewards_are_the_p3_rewards_with_params_weights(tiny_dir, rows, 
     assert tr.reward_weights.tolist() == [w.format, 0.0, 0.0, w.planning]  # the variant zeroes two components
 
 
-def _fake_pdms(completions, source, metric_ref, future=None, **kw):
-    return [
-        None if s != "navsim" else float(len(c)) + len(r)
-        for c, s, r in zip(completions, source, metric_ref, strict=True)
-    ]
+def test_the_pdms_term_scores_in_grpo_pdms_workers_spawned_processes():
+    import dataclasses
 
+    from autodrive_p3.config import load_params
+    from autodrive_p3.training.grpo import params_rewards
+    from tests.conftest import REPO_ROOT
 
-_fake_pdms.__name__ = "pdms"
-
-
-def test_parallel_pdms_gives_the_serial_scores():
-    import pickle
-
-    from autodrive_p3.training.grpo import ParallelReward
-
-    cols = {"source": ["navsim", "nuscenes", "navsim", "navsim", "navsim"], "metric_ref": list("abcde")}
-    completions = ["x", "yy", "zzz", "w", "vv"]
-    par = ParallelReward(_fake_pdms, workers=2)
-    assert par(completions, **cols, trainer_state=None) == _fake_pdms(completions, **cols)
-    assert par.__name__ == "pdms" and pickle.loads(pickle.dumps(par))._pool is None
+    params = load_params(REPO_ROOT / "params.yaml")
+    params = dataclasses.replace(params, grpo=dataclasses.replace(params.grpo, pdms_workers=3))
+    funcs, weights = params_rewards(params, pdms_cases={"c1": {"token": "c1"}})
+    pdms = {f.__name__: f for f in funcs}["pdms"]
+    assert pdms.processes == 3 and len(weights) == len(funcs)  # one pool: metrics.pdms_pool (spawn), no fork
 
 
 def test_zero_completion_length_is_derived_from_the_train_answers(tiny_dir, rows, tmp_path):
