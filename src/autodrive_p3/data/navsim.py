@@ -238,7 +238,7 @@ def build_navsim(
             if cases is not None and token not in cases:
                 build.count("navsim_skipped_no_metric_case")
                 continue
-            _one(log, frames, i, ctx, build)
+            _frame_sample(log, frames, i, ctx, build)
         build.count("navsim_logs")
         build.count("navsim_log_frames", len(frames))
         if progress:
@@ -247,7 +247,8 @@ def build_navsim(
     return build
 
 
-def _one(log: Path, frames: list[dict], i: int, ctx: dict, build: Build) -> None:
+def _frame_sample(log: Path, frames: list[dict], i: int, ctx: dict, build: Build) -> None:
+    """The P3 sample of frame ``i`` of ``log`` (its stitched frames written once), added to ``build``."""
     n_past, n_fut = HISTORY["navsim"], HORIZON["navsim"]
     where = f"{log}: frame {i}"
     cur = frames[i]

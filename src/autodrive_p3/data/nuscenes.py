@@ -312,15 +312,42 @@ def _scene_job(k: int) -> Build:
     lidar = [_channel(nusc, s, "LIDAR_TOP") for s in samples]
     s2g = [_sensor_to_global(nusc, sd) for sd in lidar]
     anns = [_annotations(nusc, s) for s in samples]
+    ctx = _SceneTables(nusc, j["dataroot"], scene, samples, lidar, s2g, anns, j["rules"], j["label"], j["can_speed"],
+                       j["frames_dir"], written, build)  # fmt: skip
     for i in range(n_past, len(samples) - n_fut):
-        _one(nusc, j["dataroot"], scene, samples, lidar, s2g, anns, i, j["rules"], j["label"], j["can_speed"],
-             j["frames_dir"], written, build)  # fmt: skip
+        _key_frame_sample(ctx, i)
     build.count("nuscenes_key_frames", len(samples))
     build.count("nuscenes_frames_written", len(written))
     return build
 
 
-def _one(nusc, dataroot, scene, samples, lidar, s2g, anns, i, rules, label, can_speed, frames_dir, written, build):
+@dataclass
+class _SceneTables:
+    """What every key-frame sample of one scene reads (built once per scene by :func:`_scene_job`)."""
+
+    nusc: Any  # the devkit's NuScenes
+    dataroot: Path
+    scene: dict
+    samples: list[dict]  # the scene's key frames, in order
+    lidar: list[dict]  # their LIDAR_TOP sample_data
+    s2g: list[np.ndarray]  # LIDAR_TOP sensor -> global, 4x4 per key frame
+    anns: list[list[dict]]  # annotations per key frame
+    rules: Rules
+    label: str  # the P3 split the samples get
+    can_speed: Any  # _CanSpeed of the dataroot
+    frames_dir: Path
+    written: set[str]  # frame tokens already written (consecutive samples share frames)
+    build: Build  # where the samples, occupancy and counters go
+
+
+def _key_frame_sample(ctx: _SceneTables, i: int) -> None:
+    """The P3 sample (and collision GT) of key frame ``i`` of ``ctx``'s scene, added to ``ctx.build``."""
+    nusc, dataroot, scene, samples, lidar, s2g, anns = (
+        ctx.nusc, ctx.dataroot, ctx.scene, ctx.samples, ctx.lidar, ctx.s2g, ctx.anns
+    )  # fmt: skip
+    rules, label, can_speed, frames_dir, written, build = (
+        ctx.rules, ctx.label, ctx.can_speed, ctx.frames_dir, ctx.written, ctx.build
+    )  # fmt: skip
     n_past, n_fut = HISTORY["nuscenes"], HORIZON["nuscenes"]
     sample = samples[i]
     inv0 = np.linalg.inv(s2g[i])
