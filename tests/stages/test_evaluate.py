@@ -6,6 +6,7 @@ import dataclasses
 import json
 
 import pyarrow.parquet as pq
+import pytest
 
 from autodrive_p3.config import load_params
 from stages import base_model, evaluate
@@ -38,6 +39,16 @@ def test_evaluate_stage(tmp_path, monkeypatch):
     assert len(preds) == 2 and all(r["parsed"] for r in preds) and "pdms_v1" in preds[0]
     per_model = json.loads((tmp_path / "reports/evaluate/base/nuscenes/metrics.json").read_text())
     assert per_model == report["base"]["nuscenes"]
+    # the reproduction's per-sample values, read back from these outputs, average to the stage's figures exactly
+    from autodrive_p3.evaluation.reproduction import collect_run
+
+    rows = collect_run(tmp_path / "reports", tmp_path / "data", ev.models)
+    for model in ev.models:
+        for bench, keys in (("nuscenes", ("stp3/l2_avg", "uniad/collision_avg")), ("navsim", ("pdms_v1", "epdms_v2"))):
+            mine = [r for r in rows if r["model"] == model and r["benchmark"] == bench]
+            assert len(mine) == 2
+            for key in keys:
+                assert sum(r[key] for r in mine) / 2 == pytest.approx(report[model][bench][key], abs=1e-12), key
 
 
 def test_zero_max_new_tokens_is_derived_from_the_train_answers(tmp_path, monkeypatch):

@@ -123,7 +123,7 @@ def collect_run(
     import pyarrow.parquet as pq
 
     from autodrive_p3.data.sources import read_split
-    from autodrive_p3.metrics.occupancy import load_occupancy
+    from autodrive_p3.evaluation.scoring import load_occupancy
 
     rows: list[dict] = []
     for bench in ("nuscenes", "navsim"):
