@@ -266,11 +266,14 @@ def curve_row(logs: dict[str, float], reward_names: Sequence[str]) -> dict[str, 
 
     >>> curve_row({"reward": 2.0, "kl": 0.1, "rewards/format/mean": 0.75}, ["format"])
     {'reward/total': 2.0, 'kl': 0.1, 'reward/format': 0.75, 'parse_failures': 0.25}
+    >>> curve_row({"reward": 2.0, "rewards/pdms/mean": None}, ["pdms"])  # no NAVSIM row in the batch
+    {'reward/total': 2.0}
     """
-    row = {CURVE_KEYS[k]: float(v) for k, v in logs.items() if k in CURVE_KEYS}
+    # TRL logs None for a reward no row of the batch scored (the PDMS term of an all-nuScenes batch): left out
+    row = {CURVE_KEYS[k]: float(v) for k, v in logs.items() if k in CURVE_KEYS and v is not None}
     for name in reward_names:
         key = f"rewards/{name}/mean"
-        if key in logs:
+        if logs.get(key) is not None:
             row[f"reward/{name}"] = float(logs[key])
     if "rewards/format/mean" in logs:
         row["parse_failures"] = 1.0 - float(logs["rewards/format/mean"])
@@ -332,7 +335,8 @@ class CurveCallback(TrainerCallback):
             if not self.training:
                 return  # before / after training: the stage reports those as before/* and after/*
             held = {"heldout/reward": float(logs["eval_reward"])}
-            held.update({f"heldout/{k.split('/')[1]}": float(v) for k, v in logs.items() if _is_eval_component(k)})
+            parts = {k: v for k, v in logs.items() if _is_eval_component(k) and v is not None}
+            held.update({f"heldout/{k.split('/')[1]}": float(v) for k, v in parts.items()})
             self.tracker.log_metrics(held, step=state.global_step)
             if self.rows and self.rows[-1]["step"] == state.global_step:
                 self.rows[-1].update(held)
