@@ -27,7 +27,9 @@ def test_each_point_sets_seed_variant_and_what_it_evaluates():
     assert "common.seed=2" in sets and "grpo.variant=p3" in sets and "build_data.val_fraction=0.1" in sets
     assert sets[-1] == "evaluate.models=[sft,grpo/p3,constant_velocity,ego_mlp,gt]"  # after the profile's own
     ablation = experiment_args(ROOT / "infra/profiles/demo.yaml", 0, "no_kl")
-    assert ablation[-1] == "evaluate.models=[grpo/no_kl]"
+    assert ablation[-3] == "evaluate.models=[grpo/no_kl]"
+    # the root grpo stage trains no_kl: ablations/dvc.yaml's foreach must not declare models/grpo/no_kl too
+    assert ablation[-1].startswith("grpo.ablations=[") and "no_kl" not in ablation[-1]
     # the paper's Tables 4 and 5, each a variant that params.yaml defines
     assert ABLATIONS == ("planning_only", "no_kl", "group4", "no_history", "image_only")
     assert set(ABLATIONS) <= set(load_params(ROOT / "params.yaml").grpo.variants)
