@@ -40,6 +40,7 @@ from autodrive_p3.training.grpo import (
     curve_row,
     grpo_args,
     grpo_rows,
+    held_out_row,
     params_rewards,
 )
 from autodrive_p3.training.publish import publish_model
@@ -145,10 +146,20 @@ def main(params: Params, variant: str | None = None) -> dict[str, float]:
         after = _held_out(trainer, "after")
         # The whole curve: the trainer state restored from the checkpoint holds the steps before the resume.
         rows, detector = [], CollapseDetector(cfg.collapse_kl, cfg.collapse_drop)  # replayed over the whole run
-        for entry in log_history(trainer):
+        history = log_history(trainer)
+        for entry in history:
             row = curve_row(entry, [f.__name__ for f in funcs])
             if "reward/total" in row:
                 rows.append({"step": entry["step"], **row, "collapsed": float(detector.update(entry["step"], row))})
+        # Held-out rewards measured during training (eval_strategy: steps); the first (step 0, "before") and the last
+        # ("after", logged once training ended) are the metrics' before/* and after/*, not curve points.
+        evals = [e for e in history if "eval_reward" in e][:-1]
+        by_step = {r["step"]: r for r in rows}
+        for e in evals:
+            if e["step"] > 0:
+                held = held_out_row(e)
+                by_step.setdefault(e["step"], {"step": e["step"]}).update(held)
+        rows = sorted(by_step.values(), key=lambda r: r["step"])
         metrics = {
             "train_loss": _mean([r["loss"] for r in rows if "loss" in r]),  # the whole run, across resumes
             "steps": float(trainer.state.global_step),

@@ -261,6 +261,18 @@ def _is_eval_component(key: str) -> bool:
     return key.startswith("eval_rewards/") and key.endswith("/mean")
 
 
+def held_out_row(logs: dict[str, Any]) -> dict[str, float]:
+    """``heldout/reward`` and ``heldout/<component>`` from one TRL evaluation log (None components left out).
+
+    >>> held_out_row({"eval_reward": 3.0, "eval_rewards/format/mean": 1.0, "eval_rewards/pdms/mean": None})
+    {'heldout/reward': 3.0, 'heldout/format': 1.0}
+    """
+    held = {"heldout/reward": float(logs["eval_reward"])}
+    parts = {k: v for k, v in logs.items() if _is_eval_component(k) and v is not None}
+    held.update({f"heldout/{k.split('/')[1]}": float(v) for k, v in parts.items()})
+    return held
+
+
 def curve_row(logs: dict[str, float], reward_names: Sequence[str]) -> dict[str, float]:
     """Our per-step curve values from one TRL log dict; ``parse_failures`` = 1 - mean format reward.
 
@@ -334,9 +346,7 @@ class CurveCallback(TrainerCallback):
         if "eval_reward" in logs:  # held-out evaluation: the curve keeps those during training (eval_strategy: steps)
             if not self.training:
                 return  # before / after training: the stage reports those as before/* and after/*
-            held = {"heldout/reward": float(logs["eval_reward"])}
-            parts = {k: v for k, v in logs.items() if _is_eval_component(k) and v is not None}
-            held.update({f"heldout/{k.split('/')[1]}": float(v) for k, v in parts.items()})
+            held = held_out_row(logs)
             self.tracker.log_metrics(held, step=state.global_step)
             if self.rows and self.rows[-1]["step"] == state.global_step:
                 self.rows[-1].update(held)
