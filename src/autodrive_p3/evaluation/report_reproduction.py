@@ -14,8 +14,6 @@ from pathlib import Path
 from autodrive_p3.evaluation.reproduction import BENCH_METRICS, goals, summarize
 from autodrive_p3.tracking import write_metrics
 
-CURVE_KEYS = ("reward/total", "kl", "heldout/reward")
-
 
 def load_runs(out: Path, seeds: list[int] | None = None) -> tuple[dict, dict]:
     """``runs[seed][variant] = {"metrics", "rows"}`` and ``curves[variant][seed] = [curve rows]``."""

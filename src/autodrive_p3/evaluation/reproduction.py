@@ -31,11 +31,12 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-# The metrics summary.json reports, under the keys reports/evaluate/metrics.json uses, and which way is better.
+from autodrive_p3.evaluation.baselines import BASELINES
+
+# The metrics summary.json reports, under the keys reports/evaluate/metrics.json uses.
 NUSCENES_METRICS = ("stp3/l2_avg", "stp3/collision_avg", "uniad/l2_avg", "uniad/collision_avg")
 NAVSIM_METRICS = ("pdms_v1", "epdms_v2")
 COMMON_METRICS = ("perception", "prediction", "unparsable_rate")
-HIGHER_IS_BETTER = {"pdms_v1", "epdms_v2", "perception", "prediction"}
 
 
 def over_seeds(values: Sequence[float]) -> dict:
@@ -105,11 +106,6 @@ def per_sample_nuscenes(plans: np.ndarray, gt: np.ndarray, occupancy: dict, vali
     return out
 
 
-def better(metric: str, difference: float) -> bool:
-    """Whether a positive-or-negative ``difference`` (a - b) means a is better on ``metric``."""
-    return difference > 0 if metric in HIGHER_IS_BETTER else difference < 0
-
-
 def collect_run(
     reports_dir: str | Path, data_dir: str | Path, models: Sequence[str], split: str = "test"
 ) -> list[dict]:
@@ -167,7 +163,6 @@ def collect_run(
 
 
 BENCH_METRICS = {"nuscenes": NUSCENES_METRICS + COMMON_METRICS, "navsim": NAVSIM_METRICS + COMMON_METRICS}
-BASELINE_NAMES = ("constant_velocity", "ego_mlp", "gt")
 
 
 def summarize(runs: dict[int, dict[str, dict]], n_boot: int = 10_000) -> dict:
@@ -179,13 +174,13 @@ def summarize(runs: dict[int, dict[str, dict]], n_boot: int = 10_000) -> dict:
     ``<v>`` run. Every seed is kept; a policy missing from a seed is an error, never a silent drop.
     """
     seeds = sorted(runs)
-    where: dict[str, str] = {"sft": "p3", "grpo/p3": "p3", **{b: "p3" for b in BASELINE_NAMES}}
+    where: dict[str, str] = {"sft": "p3", "grpo/p3": "p3", **{b: "p3" for b in BASELINES}}
     for variant in sorted({v for s in seeds for v in runs[s]} - {"p3"}):
         where[f"grpo/{variant}"] = variant
     policies: dict[str, dict] = {}
     for policy, variant in where.items():
         if not all(variant in runs[s] and policy in runs[s][variant]["metrics"] for s in seeds):
-            if policy in BASELINE_NAMES:
+            if policy in BASELINES:
                 continue
             raise ValueError(f"{policy}: not evaluated in every seed's {variant} run (seeds {seeds})")
         policies[policy] = {}
@@ -202,22 +197,22 @@ def summarize(runs: dict[int, dict[str, dict]], n_boot: int = 10_000) -> dict:
             continue
         paired[label] = {}
         for bench, names in BENCH_METRICS.items():
+            pairs = []  # per seed: both policies' rows on the same samples, in one order
+            for s in seeds:
+                ra = _rows(runs[s][where[a]]["rows"], a, bench)
+                rb = _rows(runs[s][where[b]]["rows"], b, bench)
+                if set(ra) != set(rb):
+                    raise ValueError(f"{label}: seed {s} {bench}: the two policies answered different samples")
+                ids = sorted(ra)
+                pairs.append(([ra[i] for i in ids], [rb[i] for i in ids]))
             res = {}
             for m in names:
-                xa, xb = [], []
-                for s in seeds:
-                    ra = _rows(runs[s][where[a]]["rows"], a, bench)
-                    rb = _rows(runs[s][where[b]]["rows"], b, bench)
-                    if not ra or m not in next(iter(ra.values())):
-                        break
-                    if set(ra) != set(rb):
-                        raise ValueError(f"{label}: seed {s} {bench}: the two policies answered different samples")
-                    ids = sorted(ra)
-                    xa.append([ra[i][m] for i in ids])
-                    xb.append([rb[i][m] for i in ids])
-                else:
-                    if xa and not np.isnan(np.concatenate([np.asarray(x) for x in xa + xb])).any():
-                        res[m] = paired_bootstrap(xa, xb, n_boot=n_boot)
+                if not all(pa and m in pa[0] for pa, _ in pairs):
+                    continue
+                xa = [[r[m] for r in pa] for pa, _ in pairs]
+                xb = [[r[m] for r in pb] for _, pb in pairs]
+                if not np.isnan(np.concatenate([np.asarray(x) for x in xa + xb])).any():
+                    res[m] = paired_bootstrap(xa, xb, n_boot=n_boot)
             if res:
                 paired[label][bench] = res
     return {"seeds": seeds, "policies": policies, "paired": paired}
