@@ -1,8 +1,8 @@
 """How far text-only training takes the tiny model: greedy parse rate, plan L2 and perception on held-out scenes.
 
 The lever study of docs/demo.md ("Levers measured"). Trains a copy of a base model folder with the SFT stage's own
-text warm-up examples (``training.sft.text_example``: the prompt without its video, loss on the answer), optionally
-half synthetic ego motion, and every ``--eval-every`` steps answers held-out samples greedily from the text prompt.
+text warm-up (``training.sft.text_warmup``: the prompt without its video, loss on the answer, optionally a share of
+synthetic ego motion), and every ``--eval-every`` steps answers held-out samples greedily from the text prompt.
 Held-out = the ``val`` split if the data has one, else every 5th train scene (never the test split).
 
 Run from a workspace that holds ``data/p3`` and a base model, e.g.
@@ -14,7 +14,6 @@ Prints one line per evaluation: step, mean loss of the last 50 steps, seconds, a
 from __future__ import annotations
 
 import argparse
-import math
 import random
 import time
 
@@ -22,13 +21,13 @@ import numpy as np
 import torch
 
 from autodrive_p3.answer import parse
-from autodrive_p3.config import CommandRule
+from autodrive_p3.config import TextWarmupConfig, load_params
 from autodrive_p3.data.prompts import messages
 from autodrive_p3.data.sources import read_split
 from autodrive_p3.evaluation.baselines import constant_velocity
 from autodrive_p3.metrics.scores import perception_score
 from autodrive_p3.policy.model import load_policy
-from autodrive_p3.training.sft import IGNORE, text_example
+from autodrive_p3.training.sft import text_warmup
 from autodrive_p3.types import HORIZON
 
 
@@ -84,6 +83,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--model", default="models/base")
     ap.add_argument("--data", default="data")
+    ap.add_argument("--params", default="params.yaml", help="the command rule of the synthetic motions")
     ap.add_argument("--steps", type=int, default=1000)
     ap.add_argument("--batch", type=int, default=16)
     ap.add_argument("--lr", type=float, default=3e-3)
@@ -96,50 +96,18 @@ def main() -> None:
     train, val = held_out(a.data, a.held_out)
     print(f"train {len(train)} held-out {len(val)}", flush=True)
     model, proc = load_policy(a.model)
-    examples = [text_example(proc, s, "fast") for s in train]
-    n_syn = int(round(a.batch * a.mix))
-    if n_syn:
-        from autodrive_p3.data.ego_motion import synthetic_samples
-
-        rng_syn = np.random.default_rng(1)
-        rule = CommandRule(2.0, 1.0)
-    pad = proc.tokenizer.pad_token_id
-    torch.manual_seed(0)
-    rng = random.Random(0)
-    opt = torch.optim.AdamW(model.parameters(), lr=a.lr, weight_decay=0.0)
-    warm = max(1, a.steps // 20)
-
-    def lr_at(k: int) -> float:
-        if k < warm:
-            return a.lr * (k + 1) / warm
-        return a.lr * 0.5 * (1 + math.cos(math.pi * (k - warm) / max(1, a.steps - warm)))
-
-    model.train()
-    order: list[int] = []
+    cfg = TextWarmupConfig(steps=a.steps, batch_size=a.batch, learning_rate=a.lr, ego_motion_fraction=a.mix)
     losses: list[float] = []
     t0 = time.perf_counter()
-    for k in range(a.steps):
-        while len(order) < a.batch - n_syn:
-            order += rng.sample(range(len(examples)), len(examples))
-        batch, order = [examples[i] for i in order[: a.batch - n_syn]], order[a.batch - n_syn :]
-        for _ in range(n_syn):
-            src = "nuscenes" if rng_syn.random() < 0.5 else "navsim"
-            batch.append(text_example(proc, synthetic_samples(1, src, rng_syn, rule)[0], "fast"))
-        w = max(len(x) for x, _ in batch)
-        ids = torch.tensor([x + [pad] * (w - len(x)) for x, _ in batch])
-        labels = torch.tensor([y + [IGNORE] * (w - len(y)) for _, y in batch])
-        mask = torch.tensor([[1] * len(x) + [0] * (w - len(x)) for x, _ in batch])
-        for g in opt.param_groups:
-            g["lr"] = lr_at(k)
-        loss = model(input_ids=ids, attention_mask=mask, labels=labels).loss
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
-        opt.step()
-        opt.zero_grad(set_to_none=True)
-        losses.append(float(loss.detach()))
-        if (k + 1) % a.eval_every == 0 or k + 1 == a.steps:
+
+    def on_step(step: int, row: dict[str, float]) -> None:  # the stage's own warm-up, evaluated as it goes
+        losses.append(row["loss"])
+        if step % a.eval_every == 0 or step == a.steps:
             res = evaluate(model, proc, val, a.max_new_tokens)
-            print(f"step {k + 1} loss {np.mean(losses[-50:]):.3f} t {time.perf_counter() - t0:.0f}s {res}", flush=True)
+            print(f"step {step} loss {np.mean(losses[-50:]):.3f} t {time.perf_counter() - t0:.0f}s {res}", flush=True)
+
+    rule = load_params(a.params).build_data.command
+    text_warmup(model, proc, train, cfg, "fast", seed=0, on_step=on_step, rule=rule)
     if a.save:
         model.save_pretrained(a.save)
         proc.save_pretrained(a.save)
