@@ -32,11 +32,12 @@ def _copy_checkout(dst: Path) -> None:
             shutil.copy2(src, dst / rel)
 
 
-@pytest.fixture(scope="module")
-def repro(tmp_path_factory):
-    repo = tmp_path_factory.mktemp("repo")
+def fresh_repo(repo: Path):
+    """``repo`` as a fresh clone of this checkout without its dvc.lock, committed; returns ``run(*cmd)`` there.
+
+    The committed dvc.lock records the reference run (reports/README.md); without it every stage must run.
+    """
     _copy_checkout(repo)
-    # The committed dvc.lock records the reference run (reports/README.md); without it every stage must run.
     for lock in (repo / "dvc.lock", repo / "ablations" / "dvc.lock"):
         lock.unlink(missing_ok=True)
     env = {
@@ -56,6 +57,13 @@ def repro(tmp_path_factory):
         ["git", "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "snapshot"],
     ):
         assert run(*cmd).returncode == 0
+    return run
+
+
+@pytest.fixture(scope="module")
+def repro(tmp_path_factory):
+    repo = tmp_path_factory.mktemp("repo")
+    run = fresh_repo(repo)
     first = run(sys.executable, "-m", "dvc", "repro")
     return repo, run, first
 

@@ -6,8 +6,6 @@ Slow tier (a few minutes: two DVC experiments of the whole graph at smoke size):
 from __future__ import annotations
 
 import json
-import os
-import subprocess
 import sys
 from pathlib import Path
 
@@ -15,7 +13,7 @@ import pytest
 
 from autodrive_p3.config import load_params
 from flows.reproduce import ABLATIONS, experiment_args
-from tests.e2e.test_repro import _copy_checkout
+from tests.e2e.test_repro import fresh_repo
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -39,26 +37,7 @@ def test_each_point_sets_seed_variant_and_what_it_evaluates():
 def test_reproduce_smoke_writes_the_report_from_real_experiments(tmp_path):
     repo = tmp_path / "repo"
     repo.mkdir()
-    _copy_checkout(repo)
-    for lock in (repo / "dvc.lock", repo / "ablations" / "dvc.lock"):
-        lock.unlink(missing_ok=True)
-    env = {
-        **os.environ,
-        "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}",
-        "PYTHONPATH": f"{repo / 'src'}{os.pathsep}{repo}",
-        "MLFLOW_TRACKING_URI": f"sqlite:///{repo}/mlruns/mlflow.db",
-        "OMP_NUM_THREADS": "1",
-    }
-
-    def run(*cmd):
-        return subprocess.run(cmd, cwd=repo, env=env, capture_output=True, text=True)
-
-    for cmd in (
-        ["git", "init", "-q"],
-        ["git", "add", "-A"],
-        ["git", "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "snapshot"],
-    ):
-        assert run(*cmd).returncode == 0
+    run = fresh_repo(repo)
     params_before = (repo / "params.yaml").read_text()
     flow = run(
         sys.executable, "-m", "flows.reproduce", "--seeds", "0", "--variants", "planning_only",
