@@ -339,6 +339,7 @@ class GRPOConfig:
     eval_split: Literal["val", "test"]  # where the held-out prompts come from (demo: val, so no choice sees test)
     collapse_kl: float  # a logged KL above this flags the run as collapsed (the no-KL study); never stops it
     collapse_drop: float  # ... as does a reward falling this fraction below its best running mean
+    measure_kl: bool  # beta 0 (no_kl): a frozen SFT reference still measures the logged KL (no penalty)
     pdms_workers: int  # processes scoring the NAVSIM PDMS term of a batch (1 = in the trainer process)
     variant: str  # the variant `python -m stages.grpo` (and the DVC stage `grpo`) runs
     ablations: tuple[str, ...]  # the variants of ablations/dvc.yaml (on demand: grpo@<name>)

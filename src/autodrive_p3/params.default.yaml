@@ -196,6 +196,7 @@ grpo:
   eval_split: test        # held-out prompts from this split (demo profile: val, so that no choice looks at test)
   collapse_kl: 1.0        # a logged KL above this flags the run as collapsed (no-KL study); the run goes on
   collapse_drop: 0.5      # ... as does a 3-step running-mean reward 50 % below its best
+  measure_kl: true        # beta 0 (no_kl): a frozen SFT copy still measures the logged KL, with no penalty
   pdms_workers: 2         # processes scoring a batch's NAVSIM PDMS terms (one trajectory per scorer call)
   variant: p3             # what `python -m stages.grpo` and the DVC stage `grpo` (in `dvc repro`) run
   ablations: [planning_only, no_kl, w1117, group4, no_history, image_only]  # ablations/dvc.yaml, on demand

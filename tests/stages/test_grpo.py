@@ -63,6 +63,8 @@ def test_no_kl_variant_runs_without_a_reference(workdir):
     root, params = workdir
     m = main(params, "no_kl")
     assert m["reference_model"] == 0.0
+    rows = list(csv.DictReader((root / "reports/grpo/no_kl/curve.csv").open()))
+    assert all(r["kl"] != "" for r in rows)  # measured against a frozen SFT copy, never penalised
     # collapse_step is the first flagged training step when the run collapsed, else -1
     if m["collapsed"] == 1.0:
         assert 1 <= m["collapse_step"] <= m["steps"]

@@ -100,9 +100,16 @@ class _WithInputs:
 class VideoGRPOTrainer(ExactResumeMixin, trl.GRPOTrainer):
     """``trl.GRPOTrainer`` whose prompts carry a driving clip as a video part (see the module docstring)."""
 
-    def __init__(self, *args: Any, frames_root: str | Path = ".", **kwargs: Any) -> None:
+    def __init__(
+        self, *args: Any, frames_root: str | Path = ".", kl_probe: str | Path | None = None, **kwargs: Any
+    ) -> None:
         super().__init__(*args, **kwargs)
         self.frames_root = Path(frames_root)
+        # beta 0 builds no reference in TRL, so nothing logs a KL; ``kl_probe`` (the SFT folder) loads a frozen
+        # reference that only measures it: the no-KL study's KL-vs-step curve, with no penalty in the loss.
+        self.kl_probe_model = None
+        if kl_probe is not None and self.beta == 0.0:
+            self.kl_probe_model = self._frozen_reference(kl_probe)
         self._video_token_id = self.model.config.video_token_id
         self._clips: list[tuple[tuple[str, ...], tuple[int, int]]] | None = None  # the batch's clips, row order
         self._video: dict[str, torch.Tensor] | None = None  # clip tensors of the forwards in flight
@@ -113,6 +120,36 @@ class VideoGRPOTrainer(ExactResumeMixin, trl.GRPOTrainer):
             self.generation_kwargs["suppress_tokens"] = suppress
             self.generation_config.suppress_tokens = suppress
 
+    def _frozen_reference(self, model_dir: str | Path) -> torch.nn.Module:
+        from trl.models import prepare_deepspeed
+        from trl.trainer.utils import add_fused_lm_head
+
+        from autodrive_p3.policy.model import load_policy
+
+        ref = load_policy(model_dir)[0].to(self.model.dtype)
+        ref.eval().requires_grad_(False)
+        # the log-prob forward TRL gives its own reference (log-probs at the rollout temperature, no full logits)
+        add_fused_lm_head(ref, temperature=self.temperature, cast_lm_head_to_fp32=self.args.cast_lm_head_to_fp32)
+        if self.is_deepspeed_enabled:
+            return prepare_deepspeed(ref, self.accelerator)
+        return self.accelerator.prepare_model(ref, evaluation_mode=True)
+
+    def _probe_kl(self, out: dict[str, Any]) -> None:
+        """Log TRL's KL estimate (k3, masked mean over completion tokens) of the batch to the frozen reference."""
+        ids = torch.cat([out["prompt_ids"], out["completion_ids"]], dim=1)
+        mask = torch.cat([out["prompt_mask"], out["completion_mask"]], dim=1)
+        keep = out["completion_ids"].size(1)
+        kw = {k: out[k] for k in ("pixel_values", "image_grid_thw", "num_images", "mm_token_type_ids") if k in out}
+        mode = "train" if self.model.training else "eval"
+        with torch.no_grad():
+            policy = self._get_per_token_logps_and_entropies(self.model, ids, mask, keep, **kw)[0]
+            ref = self._get_per_token_logps_and_entropies(self.kl_probe_model, ids, mask, keep, **kw)[0]
+        d = ref - policy
+        per_token = torch.exp(d) - d - 1
+        m = out["completion_mask"].to(per_token.dtype)
+        totals = self.accelerator.reduce(torch.stack([(per_token * m).sum(), m.sum()]), reduction="sum")
+        self._metrics[mode]["kl"].append((totals[0] / totals[1].clamp(min=1.0)).item())
+
     def _get_train_sampler(self, dataset=None):
         s = super()._get_train_sampler(dataset)
         return EpochSeededRepeatSampler(
@@ -122,7 +159,10 @@ class VideoGRPOTrainer(ExactResumeMixin, trl.GRPOTrainer):
     # -- generation batch: encode the clips with the prompts, keep them per row ---------------------------------------
     def _generate_and_score_completions(self, inputs: list[dict[str, Any]]) -> dict[str, Any]:
         if "frames" not in inputs[0] or not has_video_part(inputs[0]["prompt"]):
-            return super()._generate_and_score_completions(inputs)
+            out = super()._generate_and_score_completions(inputs)
+            if self.kl_probe_model is not None:
+                self._probe_kl(out)
+            return out
         if self.use_vllm:
             raise NotImplementedError(
                 "use_vllm with video prompts: TRL's vLLM client sends images only, the clip would be dropped from "
@@ -132,6 +172,8 @@ class VideoGRPOTrainer(ExactResumeMixin, trl.GRPOTrainer):
         try:
             out = super()._generate_and_score_completions(inputs)
             video = self._video
+            if self.kl_probe_model is not None:
+                self._probe_kl(out)  # the clip forwards read self._video, still set here
         finally:
             self._clips = self._video = None
         rows = video["video_grid_thw"].prod(-1).tolist()
@@ -441,7 +483,8 @@ def build_grpo_trainer(
 
     Rewards default to ``autodrive_p3.rewards`` with ``params.rewards`` weights; the variant's weight overrides
     apply by reward name either way. The reference model (KL term) is built by TRL from ``model_dir``; beta 0
-    builds none. ``max_completion_length: 0`` is derived from ``budget_samples``' answers (default: the train
+    builds none (then ``grpo.measure_kl`` loads a frozen copy that logs the KL without a penalty).
+    ``max_completion_length: 0`` is derived from ``budget_samples``' answers (default: the train
     rows) in the model's tokenizer.
     """
     from autodrive_p3.policy.budget import sample_budget
@@ -470,6 +513,7 @@ def build_grpo_trainer(
         eval_dataset=eval_dataset,
         callbacks=list(callbacks),
         frames_root=frames_root,
+        kl_probe=model_dir if params.grpo.measure_kl else None,
     )
 
 

@@ -156,6 +156,30 @@ def test_no_kl_builds_no_reference_model(tiny_dir, rows, tmp_path):
     assert tr.beta == 0.0 and tr.ref_model is None
 
 
+def test_no_kl_still_measures_the_kl_to_the_sft_model(tiny_dir, rows, tmp_path):
+    # TRL logs no KL at beta 0; the frozen probe gives the collapse study its KL-vs-step curve, penalty-free.
+    from autodrive_p3.training.grpo import CurveCallback
+
+    cb = CurveCallback(NullTracker(), [f.__name__ for f in REWARDS], CollapseDetector(1.0, 0.5), log_checkpoints=False)
+    tr = make_trainer(tiny_dir, rows, tmp_path, variant="no_kl", callbacks=[cb], max_steps=3)
+    assert tr.ref_model is None and tr.kl_probe_model is not None
+    assert not any(p.requires_grad for p in tr.kl_probe_model.parameters())
+    tr.train()
+    kl = [r["kl"] for r in cb.rows]
+    assert len(kl) == 3
+    assert kl[0] == pytest.approx(0.0, abs=1e-6)  # the first rollout is the reference's own model
+    assert kl[-1] > 1e-6  # the unpenalised policy has moved away from it
+
+
+def test_measure_kl_off_or_with_a_kl_term_builds_no_probe(tiny_dir, rows, tmp_path):
+    p = params_with()
+    off = dataclasses.replace(p, grpo=dataclasses.replace(p.grpo, measure_kl=False))
+    root, data = rows
+    tr = build_grpo_trainer(off, "no_kl", tiny_dir, Dataset.from_list(data), tmp_path / "o", list(REWARDS), [1.0] * 4)
+    assert tr.kl_probe_model is None
+    assert make_trainer(tiny_dir, rows, tmp_path).kl_probe_model is None  # beta 0.01: TRL's reference logs the KL
+
+
 def test_video_pad_is_never_sampled(tiny_dir, rows, tmp_path):
     tr = make_trainer(tiny_dir, rows, tmp_path)
     assert tr.model.config.video_token_id in tr.generation_config.suppress_tokens
