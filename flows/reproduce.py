@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -68,8 +69,15 @@ def experiment_args(profile: Path, seed: int, variant: str, experiment: str = EX
     return ["exp", "run", "-n", f"repro-s{seed}-{variant}", *[x for s in sets for x in ("-S", s)]]
 
 
+def _env() -> dict[str, str]:
+    """The environment of the dvc commands: this interpreter's bin first, so the stages' ``python`` is this one
+    (``.venv/bin/python -m flows.reproduce`` without an activated venv would otherwise run them on the system's)."""
+    path = os.environ.get("PATH")
+    return {**os.environ, "PATH": str(Path(sys.executable).parent) + (os.pathsep + path if path else "")}
+
+
 def _run(cmd: list[str], root: Path, check: bool = True) -> subprocess.CompletedProcess:
-    proc = subprocess.run(cmd, cwd=root, capture_output=True, text=True)
+    proc = subprocess.run(cmd, cwd=root, capture_output=True, text=True, env=_env())
     if check and proc.returncode != 0:
         raise RuntimeError(
             f"{' '.join(cmd)} failed ({proc.returncode}):\n{proc.stdout[-2000:]}\n{proc.stderr[-4000:]}"

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from autodrive_p3.config import load_params
-from flows.reproduce import ABLATIONS, experiment_args
+from flows.reproduce import ABLATIONS, _run, experiment_args
 from tests.e2e.test_repro import fresh_repo
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -34,6 +34,13 @@ def test_each_point_sets_seed_variant_and_what_it_evaluates():
 
 
 @pytest.mark.slow
+def test_the_stages_run_on_this_interpreter_without_an_activated_venv(tmp_path, monkeypatch):
+    # dvc runs `python -m stages.<name>`: with only the system's bin on PATH it would import no autodrive_p3.
+    monkeypatch.setenv("PATH", "/usr/bin:/bin")
+    out = _run(["python", "-c", "import sys; print(sys.executable)"], tmp_path).stdout.strip()
+    assert Path(out).parent == Path(sys.executable).parent
+
+
 def test_reproduce_smoke_writes_the_report_from_real_experiments(tmp_path):
     repo = tmp_path / "repo"
     repo.mkdir()
