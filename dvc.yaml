@@ -22,6 +22,7 @@ stages:
     cmd: python -m stages.build_data
     deps:
       - stages/build_data.py
+      - src/autodrive_p3/boxes.py
       - src/autodrive_p3/atomic.py
       - src/autodrive_p3/config.py
       - src/autodrive_p3/data

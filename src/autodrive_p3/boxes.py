@@ -3,7 +3,8 @@
 Bottom layer (beside :mod:`autodrive_p3.types`): the CoT verification (``data.cot.verify``) and the detection
 scores (``metrics.scores``) match boxes with the same assignment, so neither imports the other; the collision
 rasteriser (``metrics.occupancy``), the PDM geometry (``metrics.navsim_geometry``) and the world's camera
-(``world.camera``) take a box's footprint from :func:`box_corners`.
+(``world.camera``) take a box's footprint from :func:`box_corners`; both data builders (``data.nuscenes``,
+``data.navsim``) project the 3D corners of :func:`box_corners_3d`.
 
 2D boxes are axis-aligned ``[x1, y1, x2, y2]`` in continuous pixel coordinates of the model-input frame.
 
@@ -37,6 +38,36 @@ def box_corners(x, y, yaw, length, width) -> np.ndarray:
     c, s = np.cos(yaw)[..., None], np.sin(yaw)[..., None]
     hl, hw = (length / 2)[..., None] * _LON, (width / 2)[..., None] * _LAT
     return np.stack([x[..., None] + hl * c - hw * s, y[..., None] + hl * s + hw * c], axis=-1)
+
+
+# The 8 corners of a 3D box in the nuScenes devkit's ``Box.corners()`` order: the 4 front corners, then the 4 rear,
+# each as (left top, right top, right bottom, left bottom) seen from the front; half-extent signs along l, w, h.
+_L3 = np.array([1.0, 1.0, 1.0, 1.0, -1.0, -1.0, -1.0, -1.0])
+_W3 = np.array([1.0, -1.0, -1.0, 1.0, 1.0, -1.0, -1.0, 1.0])
+_H3 = np.array([1.0, 1.0, -1.0, -1.0, 1.0, 1.0, -1.0, -1.0])
+
+
+def box_corners_3d(center: Sequence[float], size_lwh: Sequence[float], rotation: float | np.ndarray) -> np.ndarray:
+    """float64[3, 8] corners of a 3D box (centre x, y, z; length, width, height) in the devkit's corner order.
+
+    ``rotation`` is a yaw about +z (rad, CCW from +x; NAVSIM's boxes) or a 3x3 rotation matrix (the devkit's
+    quaternion, nuScenes' boxes); a yaw is applied in closed form, a matrix by one product, each exactly as the
+    builders always did, so stored 2D boxes keep their bits.
+
+    >>> box_corners_3d((0, 0, 1), (4, 2, 2), 0.0)[:, :4].tolist()   # the front face, x = +l/2
+    [[2.0, 2.0, 2.0, 2.0], [1.0, -1.0, -1.0, 1.0], [2.0, 2.0, 0.0, 0.0]]
+    >>> bool(np.allclose(box_corners_3d((1, 2, 0), (4, 2, 1), 0.3), box_corners_3d((1, 2, 0), (4, 2, 1),
+    ...      np.array([[np.cos(0.3), -np.sin(0.3), 0], [np.sin(0.3), np.cos(0.3), 0], [0, 0, 1]]))))
+    True
+    """
+    length, width, height = (float(v) for v in size_lwh)
+    x, y, z = length / 2 * _L3, width / 2 * _W3, height / 2 * _H3
+    if np.ndim(rotation) == 0:
+        c, s = np.cos(rotation), np.sin(rotation)
+        pts = np.vstack([c * x - s * y, s * x + c * y, z])
+    else:
+        pts = np.asarray(rotation, dtype=np.float64) @ np.vstack([x, y, z])
+    return pts + np.asarray(center, dtype=np.float64).reshape(3, 1)
 
 
 def iou_matrix(pred: Sequence[Box], gt: Sequence[Box]) -> np.ndarray:

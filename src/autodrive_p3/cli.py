@@ -24,16 +24,19 @@ def _params(path: Path | None) -> Path:
 
 def main(argv: list[str] | None = None) -> int:
     """The console entry point: :data:`app` with user errors (ValueError, OSError) as one line on stderr."""
-    import click
+    try:  # typer >= 0.20 carries its own copy of click: its exceptions are not the click package's
+        from typer._click.exceptions import ClickException
+    except ImportError:  # pragma: no cover - an older typer on the click package
+        from click import ClickException
 
     try:
         rc = app(args=argv, standalone_mode=False)  # click returns a typer.Exit's code in this mode
-    except click.exceptions.Exit as e:
+    except typer.Exit as e:
         return e.exit_code
-    except click.ClickException as e:
+    except ClickException as e:  # usage errors: the usage line and the message, exit status 2
         e.show()
         return e.exit_code
-    except click.exceptions.Abort:
+    except typer.Abort:
         typer.echo("aborted", err=True)
         return 1
     except (ValueError, OSError, KeyError) as e:  # ConfigError, DatasetError, ... name the file and the field

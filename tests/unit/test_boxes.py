@@ -52,3 +52,19 @@ def test_match_iou_threshold_boundary(pred, n_tp):
     assert len(ious) == n_tp
     if n_tp:
         assert ious[0] == pytest.approx(pred[3] / 10.0)
+
+
+def test_3d_corners_follow_the_devkit_and_agree_between_yaw_and_matrix():
+    # The nuScenes devkit's Box.corners() order (front face first), from a yaw or from the devkit's rotation matrix.
+    from nuscenes.utils.data_classes import Box
+    from pyquaternion import Quaternion
+
+    from autodrive_p3.boxes import box_corners_3d
+
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        centre, (ln, w, h), yaw = rng.normal(size=3) * 20, rng.uniform(0.5, 6, size=3), rng.uniform(-np.pi, np.pi)
+        q = Quaternion(axis=[0, 0, 1], angle=yaw)
+        devkit = Box(centre, [w, ln, h], q).corners()
+        assert np.allclose(box_corners_3d(centre, (ln, w, h), yaw), devkit, atol=1e-9)
+        assert np.allclose(box_corners_3d(centre, (ln, w, h), q.rotation_matrix), devkit, atol=1e-9)

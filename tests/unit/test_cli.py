@@ -41,3 +41,14 @@ def test_user_errors_are_one_line(tmp_path, monkeypatch, capsys, argv, message):
     err = [line for line in capsys.readouterr().err.splitlines() if line.startswith("error")]
     assert len(err) == 1 and err[0].startswith(message)
     assert "Traceback" not in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [(["no-such-command"], "No such command"), (["profile", "--no-such-option"], "No such option")],
+)
+def test_usage_errors_print_usage_not_a_traceback(capsys, argv, message):
+    # typer's own copy of click raised past the handler of the click package's exceptions (a traceback)
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Usage:" in err and "Traceback" not in err

@@ -153,17 +153,6 @@ def clip_box(box: Sequence[float], width: float, height: float) -> tuple[float, 
     return x1, y1, x2, y2
 
 
-def box_corners(center: Sequence[float], size_lwh: Sequence[float], yaw: float) -> np.ndarray:
-    """float[3, 8] corners of a box (centre x, y, z; length, width, height; yaw about z), devkit corner order."""
-    length, width, height = (float(v) for v in size_lwh)
-    x = length / 2 * np.array([1, 1, 1, 1, -1, -1, -1, -1])
-    y = width / 2 * np.array([1, -1, -1, 1, 1, -1, -1, 1])
-    z = height / 2 * np.array([1, 1, -1, -1, 1, 1, -1, -1])
-    c, s = np.cos(yaw), np.sin(yaw)
-    pts = np.vstack([c * x - s * y, s * x + c * y, z])
-    return pts + np.asarray(center, dtype=float).reshape(3, 1)
-
-
 def _dist_to_polyline(p: np.ndarray, line: np.ndarray) -> float:
     a, b = line[:-1], line[1:]
     ab = b - a

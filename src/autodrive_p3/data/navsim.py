@@ -40,9 +40,10 @@ from typing import Any
 import numpy as np
 from PIL import Image
 
+from autodrive_p3.boxes import box_corners_3d
 from autodrive_p3.data.common import Build, DatasetError, Rules, file_token, finite_vector, inside
 from autodrive_p3.data.images import load_image, repo_relative, save_frame
-from autodrive_p3.data.keyobjects import box_corners, clip_box, key_reason, object_action, project_box
+from autodrive_p3.data.keyobjects import clip_box, key_reason, object_action, project_box
 from autodrive_p3.frames import global_to_local, navsim_to_answer, quaternion_yaw, transform_matrix
 from autodrive_p3.types import CLASSES, HISTORY, HORIZON, STEP_S, KeyObject, Sample
 
@@ -378,7 +379,7 @@ def _key_objects(log, frames, i, ego_future, stitch, ctx, build) -> list[KeyObje
         if label is None or dist > kr.max_distance_m:
             continue
         build.count("navsim_candidates")
-        corners = box_corners(b[:3], b[3:6], b[6])
+        corners = box_corners_3d(b[:3], b[3:6], b[6])
         union = None
         for c, (e2c, k) in cams.items():
             raw = project_box(e2c[:3, :3] @ corners + e2c[:3, 3:4], k)

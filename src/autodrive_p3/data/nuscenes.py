@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 from PIL import Image
 
+from autodrive_p3.boxes import box_corners_3d
 from autodrive_p3.data.common import Build, DatasetError, Rules, field_of, file_token, finite_vector, inside
 from autodrive_p3.data.images import load_image, repo_relative, save_frame
 from autodrive_p3.data.keyobjects import (
@@ -416,7 +417,8 @@ def _key_objects(nusc, cam_sd, samples, anns, rel, inv0, i, ego_future, rules, b
         if dist > kr.max_distance_m:
             continue
         build.count("nuscenes_candidates")
-        corners = _corners(a)
+        w, length, h = a.wlh  # the devkit's size order
+        corners = box_corners_3d(a.center, (length, w, h), a.rot)
         cam = g2cam[:3, :3] @ corners + g2cam[:3, 3:4]
         box = project_box(cam, k)
         if box is None:
@@ -443,15 +445,6 @@ def _key_objects(nusc, cam_sd, samples, anns, rel, inv0, i, ego_future, rules, b
         found.append(KeyObject(label=label, bbox_2d=box, action=action, distance=dist))
     found.sort(key=lambda o: o.distance)
     return found[: kr.max_objects]
-
-
-def _corners(a: _Ann) -> np.ndarray:
-    """float[3, 8] global corners in the devkit's ``Box.corners()`` order (size is w, l, h)."""
-    w, length, h = a.wlh
-    x = length / 2 * np.array([1, 1, 1, 1, -1, -1, -1, -1])
-    y = w / 2 * np.array([1, -1, -1, 1, 1, -1, -1, 1])
-    z = h / 2 * np.array([1, 1, -1, -1, 1, 1, -1, -1])
-    return a.rot @ np.vstack([x, y, z]) + a.center.reshape(3, 1)
 
 
 def _occupancy_row(token: str, anns: list[list[_Ann]], inv0: np.ndarray, i: int, n_fut: int) -> dict[str, Any]:
