@@ -21,6 +21,8 @@ Example:
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -84,6 +86,33 @@ def quaternion_yaw(q: tuple[float, float, float, float] | np.ndarray) -> float:
     """Yaw (rad) of a wxyz quaternion, rotation about z (the nuScenes / NAVSIM convention)."""
     w, x, y, z = (float(v) for v in q)
     return float(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
+
+
+def matrix_yaw(rot: np.ndarray) -> float:
+    """Yaw (rad) of a 3x3 rotation matrix: the heading of its x axis in the xy plane.
+
+    >>> round(matrix_yaw(quaternion_matrix(yaw_quaternion(0.5))), 12)
+    0.5
+    """
+    return float(np.arctan2(rot[1, 0], rot[0, 0]))
+
+
+def travel_headings(points: np.ndarray, min_step: float = 0.01) -> list[float]:
+    """Heading (rad) at each answer-frame waypoint [x, y]: the direction of travel from the previous point (the
+    origin for the first), 0 = forward (+y), CCW (towards -x) positive; a step shorter than ``min_step`` (m) keeps
+    the previous heading (0 at the start).
+
+    >>> [round(h, 4) for h in travel_headings(np.array([[1.0, 1.0], [0.0, 2.0], [0.0, 2.001]]))]
+    [-0.7854, 0.7854, 0.7854]
+    """
+    headings, last, prev = [], np.zeros(2), 0.0
+    for x, y in points:
+        dx, dy = x - last[0], y - last[1]
+        if math.hypot(dx, dy) >= min_step:
+            prev = math.atan2(-dx, dy)
+        headings.append(prev)
+        last = np.array([x, y])
+    return headings
 
 
 def yaw_quaternion(yaw: float) -> list[float]:

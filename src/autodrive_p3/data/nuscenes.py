@@ -50,7 +50,7 @@ from autodrive_p3.data.keyobjects import (
     p3_class,
     project_box,
 )
-from autodrive_p3.frames import quaternion_matrix, transform_matrix
+from autodrive_p3.frames import matrix_yaw, quaternion_matrix, transform_matrix
 from autodrive_p3.types import HISTORY, HORIZON, STEP_S, KeyObject, Sample
 
 TABLES = (
@@ -241,11 +241,7 @@ def _in_frame(m_inv: np.ndarray, ann: _Ann) -> tuple[float, float, float, float]
     """(x, y, z, yaw) of an annotation in the frame whose global->frame transform is ``m_inv``."""
     c = m_inv[:3, :3] @ ann.center + m_inv[:3, 3]
     r = m_inv[:3, :3] @ ann.rot
-    return float(c[0]), float(c[1]), float(c[2]), float(np.arctan2(r[1, 0], r[0, 0]))
-
-
-def _yaw(rot: np.ndarray) -> float:
-    return float(np.arctan2(rot[1, 0], rot[0, 0]))
+    return float(c[0]), float(c[1]), float(c[2]), matrix_yaw(r)
 
 
 def build_nuscenes(
@@ -431,7 +427,7 @@ def _key_objects(nusc, cam_sd, samples, anns, rel, inv0, i, ego_future, rules, b
             b = step.get(a.instance)
             if b is None:
                 break  # the object left the annotations: its future stops here
-            fut_global.append((b.center[0], b.center[1], _yaw(b.rot)))
+            fut_global.append((b.center[0], b.center[1], matrix_yaw(b.rot)))
             bx, by, _, _ = _in_frame(inv0, b)
             fut_answer.append((bx, by))
         reason = key_reason(label, (x, y), fut_answer, ego_future, kr)
@@ -440,7 +436,9 @@ def _key_objects(nusc, cam_sd, samples, anns, rel, inv0, i, ego_future, rules, b
         speed = float("nan")
         if not fut_global:
             speed = float(np.hypot(*nusc.box_velocity(a.token)[:2]))
-        action = object_action((a.center[0], a.center[1], _yaw(a.rot)), fut_global, rules.action, 3.0, STEP_S, speed)
+        action = object_action(
+            (a.center[0], a.center[1], matrix_yaw(a.rot)), fut_global, rules.action, 3.0, STEP_S, speed
+        )
         build.count(f"nuscenes_key_{reason}")
         found.append(KeyObject(label=label, bbox_2d=box, action=action, distance=dist))
     found.sort(key=lambda o: o.distance)

@@ -26,7 +26,6 @@ Example:
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -34,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from autodrive_p3.answer import parse
-from autodrive_p3.frames import answer_to_navsim
+from autodrive_p3.frames import answer_to_navsim, travel_headings
 from autodrive_p3.metrics.pdms_pool import PdmsPool
 from autodrive_p3.metrics.scores import (
     DEFAULT_IOU_THRESHOLD,
@@ -178,14 +177,7 @@ def answer_to_navsim_poses(points: Sequence[Sequence[float]]) -> np.ndarray:
     """
     p = np.asarray(points, dtype=np.float64)
     if p.shape[1] == 2:
-        headings, last, prev = [], np.zeros(2), 0.0
-        for x, y in p:
-            dx, dy = x - last[0], y - last[1]
-            if math.hypot(dx, dy) >= 0.01:
-                prev = math.atan2(-dx, dy)  # answer frame: 0 = forward (+y), CCW (towards -x) positive
-            headings.append(prev)
-            last = np.array([x, y])
-        p = np.column_stack([p, headings])
+        p = np.column_stack([p, travel_headings(p)])
     return answer_to_navsim(p) + 0.0  # + 0.0: no negative zeros
 
 
