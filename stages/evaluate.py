@@ -61,7 +61,7 @@ def prompt_inputs(name: str, params: Params) -> tuple[bool, bool]:
     variant = name.removeprefix("grpo/")
     if name.startswith("grpo/") and variant in params.grpo.variants:
         v = params.grpo.resolve(variant)
-        return bool(v["history"]), bool(v["video"])
+        return v.history, v.video
     return True, True
 
 

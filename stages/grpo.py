@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import dataclasses
 import json
 import os
 import sys
@@ -95,8 +96,8 @@ def main(params: Params, variant: str | None = None) -> dict[str, float]:
     sft, out, ckpt = models / "sft", models / "grpo" / variant, models / "grpo-checkpoints" / variant
     train_samples = _samples(params, "train", cfg.max_train_samples)
     held_samples = _samples(params, cfg.eval_split, cfg.eval_samples) if cfg.eval_samples else []
-    train = grpo_rows(train_samples, cfg.mode, v["history"], v["video"])
-    held = grpo_rows(held_samples, cfg.mode, v["history"], v["video"])
+    train = grpo_rows(train_samples, cfg.mode, v.history, v.video)
+    held = grpo_rows(held_samples, cfg.mode, v.history, v.video)
     if not train:
         raise ValueError(f"no train samples for {list(cfg.sources)} in {common.data_dir}/p3 ({cfg.mode} mode)")
     funcs, weights = params_rewards(params, _metric_cases(params))
@@ -106,16 +107,23 @@ def main(params: Params, variant: str | None = None) -> dict[str, float]:
     checked_args(
         lambda: grpo_args(params, variant, ckpt, [1.0] * len(funcs), completion_budget=1),
         section,
-        v["trainer"],
+        v.trainer,
         lambda a: len(train) * a.num_generations,  # completions per epoch
         int(os.environ.get("WORLD_SIZE", "1")),
     )
     # A checkpoint is resumed only if it was trained from the same inputs (a sweep point starts afresh).
     files = sorted((f.name, f.stat().st_size, f.stat().st_mtime_ns) for f in sft.glob("*.safetensors"))
-    extra = {"variant": v, "rewards": to_dict(params.rewards), "mode": cfg.mode, "seed": common.seed, "sft": files}
-    resume = resume_point(ckpt, fingerprint(v["trainer"], train_samples, sft, extra))
+    resolved = dataclasses.asdict(v)  # the fingerprint and MLflow read plain data
+    extra = {
+        "variant": resolved,
+        "rewards": to_dict(params.rewards),
+        "mode": cfg.mode,
+        "seed": common.seed,
+        "sft": files,
+    }
+    resume = resume_point(ckpt, fingerprint(v.trainer, train_samples, sft, extra))
     main_process = int(os.environ.get("RANK", "0")) == 0
-    logged = {"grpo": to_dict(cfg), "variant": variant, "resolved": v, "rewards": to_dict(params.rewards)}
+    logged = {"grpo": to_dict(cfg), "variant": variant, "resolved": resolved, "rewards": to_dict(params.rewards)}
     run = (
         start_run(params.tracking, f"grpo-{variant}", logged)
         if main_process

@@ -323,6 +323,16 @@ REWARD_COMPONENTS = ("format", "perception", "prediction", "planning", "pdms")
 
 
 @dataclass(frozen=True)
+class GRPOVariant:
+    """One GRPO run's settings after its variant's overrides (:meth:`GRPOConfig.resolve`)."""
+
+    weights: dict[str, float]  # reward component -> weight, over rewards.weights
+    trainer: dict[str, Any]  # trl.GRPOConfig keys: grpo.trainer with the variant's trainer overrides
+    history: bool  # false: the prompt's ego history trajectory is left empty (no_history)
+    video: bool  # false: the last frame as one image instead of the clip (image_only)
+
+
+@dataclass(frozen=True)
 class GRPOConfig:
     """P3-GRPO (stage ``grpo``). ``trainer`` is ``trl.GRPOConfig`` verbatim (TRL checks it when the stage builds it).
 
@@ -370,17 +380,17 @@ class GRPOConfig:
             if key in self.trainer:
                 raise ValueError(f"trainer.{key} is set by the stage; remove it from params")
 
-    def resolve(self, name: str) -> dict[str, Any]:
-        """The overrides of variant ``name`` with every key present: weights, trainer, history, video."""
+    def resolve(self, name: str) -> GRPOVariant:
+        """Variant ``name``'s settings: its overrides over the defaults (weights, trainer, history, video)."""
         if name not in self.variants:
             raise ValueError(f"unknown grpo variant {name!r} (known: {', '.join(sorted(self.variants))})")
         v = self.variants[name] or {}
-        return {
-            "weights": dict(v.get("weights") or {}),
-            "trainer": {**self.trainer, **(v.get("trainer") or {})},
-            "history": bool(v.get("history", True)),
-            "video": bool(v.get("video", True)),
-        }
+        return GRPOVariant(
+            weights=dict(v.get("weights") or {}),
+            trainer={**self.trainer, **(v.get("trainer") or {})},
+            history=bool(v.get("history", True)),
+            video=bool(v.get("video", True)),
+        )
 
 
 @dataclass(frozen=True)

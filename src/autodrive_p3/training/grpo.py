@@ -450,7 +450,7 @@ def grpo_args(
     ``max_completion_length: 0`` means derived from the data: it becomes ``completion_budget``
     (:func:`autodrive_p3.policy.budget.sample_budget` of the train answers), which must then be given.
     """
-    trainer = dict(params.grpo.resolve(variant)["trainer"])
+    trainer = dict(params.grpo.resolve(variant).trainer)
     if trainer.get("max_completion_length") == 0:
         if not completion_budget:
             raise ValueError("grpo.trainer.max_completion_length is 0 (derived) but no completion budget was given")
@@ -495,10 +495,10 @@ def build_grpo_trainer(
         reward_funcs, reward_weights = params_rewards(params, pdms_cases)
     if reward_weights is None:
         reward_weights = [1.0] * len(reward_funcs)
-    weights = variant_weights(reward_funcs, reward_weights, params.grpo.resolve(variant)["weights"])
+    weights = variant_weights(reward_funcs, reward_weights, params.grpo.resolve(variant).weights)
     model, processor = load_policy(model_dir)
     budget = None
-    if params.grpo.resolve(variant)["trainer"].get("max_completion_length") == 0:
+    if params.grpo.resolve(variant).trainer.get("max_completion_length") == 0:
         if budget_samples is None:
             budget_samples = [Sample.from_row(r) for r in train_dataset]
         budget = sample_budget(processor.tokenizer, budget_samples, params.grpo.mode)
