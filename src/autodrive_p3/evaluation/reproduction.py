@@ -165,6 +165,20 @@ def collect_run(
 BENCH_METRICS = {"nuscenes": NUSCENES_METRICS + COMMON_METRICS, "navsim": NAVSIM_METRICS + COMMON_METRICS}
 
 
+def _peak_kl(curves: dict[int, list[dict]]) -> dict[int, float | None]:
+    """Per seed, the largest logged KL of a GRPO curve; None where no step logged one (a no-KL run before
+    ``grpo.measure_kl``: TRL logs no KL at beta 0), so an unmeasured curve is never read as a KL of 0.
+
+    >>> _peak_kl({0: [{"kl": 0.1}, {"kl": 0.3}], 1: [{"kl": None}], 2: [{"reward": 1.0}]})
+    {0: 0.3, 1: None, 2: None}
+    """
+    out: dict[int, float | None] = {}
+    for seed, rows in curves.items():
+        vals = [r["kl"] for r in rows if r.get("kl") is not None and r.get("kl") == r.get("kl")]
+        out[seed] = max(vals) if vals else None
+    return out
+
+
 def summarize(runs: dict[int, dict[str, dict]], n_boot: int = 10_000) -> dict:
     """``summary.json`` from the runs: ``runs[seed][variant] = {"metrics": evaluate metrics.json, "rows": ...}``.
 
@@ -280,12 +294,14 @@ def goals(summary: dict, curves: dict[str, dict[int, list[dict]]] | None = None)
             None if not rises else all(r > 0 for r in rises),
             "last - first held-out reward per seed: " + ", ".join(f"{r:+.3f}" for r in rises),
         )
-        kl_p3 = [max((r.get("kl") or 0.0) for r in c) for c in curves.get("p3", {}).values() if c]
-        kl_no = [max((r.get("kl") or 0.0) for r in c) for c in curves.get("no_kl", {}).values() if c]
+        kl_p3, kl_no = _peak_kl(curves.get("p3", {})), _peak_kl(curves.get("no_kl", {}))
+        p3, no = [v for v in kl_p3.values() if v is not None], [v for v in kl_no.values() if v is not None]
+        unmeasured = sorted(s for s, v in kl_no.items() if v is None)
         add(
             "no_kl: KL grows far beyond P3-GRPO's (>= 10x its peak)",
-            None if not kl_p3 or not kl_no else min(kl_no) >= 10 * max(kl_p3),
-            f"peak KL p3 {[round(x, 4) for x in kl_p3]}, no_kl {[round(x, 4) for x in kl_no]}",
+            None if not p3 or not no else min(no) >= 10 * max(p3),
+            f"peak KL p3 {[round(x, 4) for x in p3]}, no_kl {[round(x, 4) for x in no]}"
+            + (f"; no_kl seeds {unmeasured}: no KL logged (run before grpo.measure_kl)" if unmeasured else ""),
         )
     cv = _get(summary, "constant_velocity", "nuscenes", "stp3/l2_avg")
     for policy in ("sft", "grpo/p3"):

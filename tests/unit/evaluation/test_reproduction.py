@@ -99,6 +99,20 @@ def test_goals_report_met_missed_and_not_measured():
     assert checks["P3-GRPO PDMS higher than SFT (CI excludes 0)"] is True
 
 
+def test_a_no_kl_seed_without_a_logged_kl_is_not_read_as_zero():
+    summary = summarize(_runs(), n_boot=50)
+    kl = "no_kl: KL grows far beyond P3-GRPO's (>= 10x its peak)"
+    p3 = {s: [{"step": 1.0, "kl": 0.001}, {"step": 2.0, "kl": 0.002}] for s in (0, 1, 2)}
+    no_kl = {0: [{"step": 1.0, "reward/total": 1.0}], 1: [{"step": 1.0, "kl": 0.05}], 2: [{"step": 1.0, "kl": 0.08}]}
+    check = next(c for c in goals(summary, {"p3": p3, "no_kl": no_kl}) if c["goal"] == kl)
+    assert check["met"] is True  # seeds 1 and 2 measured it (>= 10x p3's peak); seed 0 did not log a KL
+    assert "no_kl seeds [0]: no KL logged" in check["evidence"]
+    no_kl[2] = [{"step": 1.0, "kl": 0.01}]
+    assert next(c for c in goals(summary, {"p3": p3, "no_kl": no_kl}) if c["goal"] == kl)["met"] is False
+    nothing = {s: [{"step": 1.0}] for s in (0, 1, 2)}
+    assert next(c for c in goals(summary, {"p3": p3, "no_kl": nothing}) if c["goal"] == kl)["met"] is None
+
+
 def test_write_report_reads_run_folders_and_writes_json_md_png(tmp_path):
     for seed, variants in _runs().items():
         for variant, run in variants.items():
