@@ -69,11 +69,28 @@ def experiment_args(profile: Path, seed: int, variant: str, experiment: str = EX
     return ["exp", "run", "-n", f"repro-s{seed}-{variant}", *[x for s in sets for x in ("-S", s)]]
 
 
+# What the Makefile exports, for a flow started without make: thread caps (on 2 cores torch's OpenMP threads spin
+# against any other process and a step slows down 10x: seen as a text warm-up at 4 s per step instead of 0.5 s)
+# and the offline switches. Set only where the caller has not.
+RUN_ENV = {
+    "OMP_NUM_THREADS": "1",
+    "MKL_NUM_THREADS": "1",
+    "TOKENIZERS_PARALLELISM": "false",
+    "HF_HUB_OFFLINE": "1",
+    "TRANSFORMERS_OFFLINE": "1",
+    "HF_DATASETS_OFFLINE": "1",
+    "DVC_NO_ANALYTICS": "1",
+    "MLFLOW_ENABLE_TELEMETRY": "false",
+    "DO_NOT_TRACK": "1",
+}
+
+
 def _env() -> dict[str, str]:
-    """The environment of the dvc commands: this interpreter's bin first, so the stages' ``python`` is this one
-    (``.venv/bin/python -m flows.reproduce`` without an activated venv would otherwise run them on the system's)."""
+    """The environment of the dvc commands: :data:`RUN_ENV` where unset, and this interpreter's bin first on PATH,
+    so the stages' ``python`` is this one (``.venv/bin/python -m flows.reproduce`` without an activated venv would
+    otherwise run them on the system's)."""
     path = os.environ.get("PATH")
-    return {**os.environ, "PATH": str(Path(sys.executable).parent) + (os.pathsep + path if path else "")}
+    return {**RUN_ENV, **os.environ, "PATH": str(Path(sys.executable).parent) + (os.pathsep + path if path else "")}
 
 
 def _run(cmd: list[str], root: Path, check: bool = True) -> subprocess.CompletedProcess:

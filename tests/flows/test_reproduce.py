@@ -34,11 +34,16 @@ def test_each_point_sets_seed_variant_and_what_it_evaluates():
 
 
 @pytest.mark.slow
-def test_the_stages_run_on_this_interpreter_without_an_activated_venv(tmp_path, monkeypatch):
+def test_the_stages_run_on_this_interpreter_and_thread_cap_without_make(tmp_path, monkeypatch):
     # dvc runs `python -m stages.<name>`: with only the system's bin on PATH it would import no autodrive_p3.
     monkeypatch.setenv("PATH", "/usr/bin:/bin")
-    out = _run(["python", "-c", "import sys; print(sys.executable)"], tmp_path).stdout.strip()
-    assert Path(out).parent == Path(sys.executable).parent
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    code = "import os, sys; print(sys.executable, os.environ['OMP_NUM_THREADS'])"
+    exe, threads = _run(["python", "-c", code], tmp_path).stdout.split()
+    assert Path(exe).parent == Path(sys.executable).parent
+    assert threads == "1"  # the Makefile's thread cap, also without make
+    monkeypatch.setenv("OMP_NUM_THREADS", "4")  # ... where the caller has not set one
+    assert _run(["python", "-c", code], tmp_path).stdout.split()[1] == "4"
 
 
 def test_reproduce_smoke_writes_the_report_from_real_experiments(tmp_path):
