@@ -33,7 +33,6 @@ def test_each_point_sets_seed_variant_and_what_it_evaluates():
     assert set(ABLATIONS) <= set(load_params(ROOT / "params.yaml").grpo.variants)
 
 
-@pytest.mark.slow
 def test_the_stages_run_on_this_interpreter_and_thread_cap_without_make(tmp_path, monkeypatch):
     # dvc runs `python -m stages.<name>`: with only the system's bin on PATH it would import no autodrive_p3.
     monkeypatch.setenv("PATH", "/usr/bin:/bin")
@@ -46,6 +45,7 @@ def test_the_stages_run_on_this_interpreter_and_thread_cap_without_make(tmp_path
     assert _run(["python", "-c", code], tmp_path).stdout.split()[1] == "4"
 
 
+@pytest.mark.slow
 def test_reproduce_smoke_writes_the_report_from_real_experiments(tmp_path):
     repo = tmp_path / "repo"
     repo.mkdir()
