@@ -22,12 +22,34 @@ def _params(path: Path | None) -> Path:
     return path if path is not None else find_params()
 
 
+def command():
+    """The click command of :data:`app` with every help text escaped from Rich markup.
+
+    Typer renders help through Rich, which reads ``[...]`` as a style tag and drops it: ``[[x, y, h] x 8]`` printed
+    as ``[ x 8]``. Escaping here, once, covers every command a module adds to the app.
+    """
+    from rich.markup import escape
+    from typer.core import TyperGroup
+
+    root = typer.main.get_command(app)
+    todo = [root]
+    while todo:
+        cmd = todo.pop()
+        cmd.help = escape(cmd.help) if cmd.help else cmd.help
+        for p in cmd.params:
+            if getattr(p, "help", None):  # a plain click Argument has no help attribute
+                p.help = escape(p.help)
+        if isinstance(cmd, TyperGroup):
+            todo.extend(cmd.commands.values())
+    return root
+
+
 def main(argv: list[str] | None = None) -> int:
     """The console entry point: :data:`app` with user errors (ValueError, OSError) as one line on stderr."""
     import click
 
     try:
-        rc = app(args=argv, standalone_mode=False)  # click returns a typer.Exit's code in this mode
+        rc = command().main(args=argv, standalone_mode=False)  # click returns a typer.Exit's code in this mode
     except click.exceptions.Exit as e:
         return e.exit_code
     except click.ClickException as e:

@@ -37,6 +37,9 @@ from typing import Any, Protocol
 
 from autodrive_p3.config import TrackingConfig, flatten
 
+# MLflow 3's experiment type (its UI's "GenAI apps & agents" vs "Machine learning"); our runs are model training.
+EXPERIMENT_KIND, TRAINING_KIND = "mlflow.experimentKind", "custom_model_development"
+
 
 def project_root(start: str | Path | None = None) -> Path:
     """The repository being run: the nearest folder holding ``dvc.yaml`` from ``start`` (cwd) up, else ``start``."""
@@ -147,9 +150,13 @@ class MlflowTracker:
                 artifact_root = None
                 if self.uri.startswith("sqlite:///"):
                     artifact_root = Path(self.uri[len("sqlite:///") :]).parent.joinpath("artifacts").as_uri()
-                experiment_id = self.client.create_experiment(cfg.experiment, artifact_location=artifact_root)
+                experiment_id = self.client.create_experiment(
+                    cfg.experiment, artifact_location=artifact_root, tags={EXPERIMENT_KIND: TRAINING_KIND}
+                )
             else:
                 experiment_id = experiment.experiment_id
+                if EXPERIMENT_KIND not in experiment.tags:  # a store made before the tag; a user's choice is kept
+                    self.client.set_experiment_tag(experiment_id, EXPERIMENT_KIND, TRAINING_KIND)
         here = {"p3.host": socket.gethostname(), "p3.pid": str(os.getpid())}
         self.predecessors = self._interrupted(experiment_id, run_name, here["p3.host"])
         self.run = self.client.create_run(

@@ -41,3 +41,10 @@ def test_user_errors_are_one_line(tmp_path, monkeypatch, capsys, argv, message):
     err = [line for line in capsys.readouterr().err.splitlines() if line.startswith("error")]
     assert len(err) == 1 and err[0].startswith(message)
     assert "Traceback" not in capsys.readouterr().err
+
+
+def test_help_prints_brackets_as_written(capsys):
+    """Rich read ``[[x, y, h] x 8]`` as a style tag and printed ``[ x 8]``; every help text is escaped."""
+    assert main(["score", "navsim", "--help"]) == 0
+    out = " ".join(capsys.readouterr().out.replace("│", " ").split())
+    assert '"poses": [[x, y, h] x 8]' in out

@@ -167,3 +167,21 @@ def test_a_stage_whose_launcher_is_sigtermed_stops_and_is_marked_killed(cfg, tmp
     while client.get_run(run_id).info.status == "RUNNING" and time.time() < deadline:
         time.sleep(0.2)
     assert client.get_run(run_id).info.status == "KILLED"
+
+
+def test_experiments_are_training_experiments_so_the_ui_opens_on_the_runs(cfg):
+    """MLflow 3's experiment type tag: ``custom_model_development`` ("Machine learning"), not GenAI; set on a store
+    made before the tag, a value someone chose kept."""
+    from autodrive_p3.tracking import EXPERIMENT_KIND
+
+    with MlflowTracker(cfg, "unit"):
+        pass
+    client = mlflow.MlflowClient(cfg.uri)
+    assert client.get_experiment_by_name(cfg.experiment).tags[EXPERIMENT_KIND] == "custom_model_development"
+    old = client.create_experiment("made-before")  # no tag, as the stores of earlier runs
+    chosen = client.create_experiment("chosen", tags={EXPERIMENT_KIND: "genai_development"})
+    for name in ("made-before", "chosen"):
+        with MlflowTracker(TrackingConfig(cfg.uri, name, "m"), "unit"):
+            pass
+    assert client.get_experiment(old).tags[EXPERIMENT_KIND] == "custom_model_development"
+    assert client.get_experiment(chosen).tags[EXPERIMENT_KIND] == "genai_development"
