@@ -157,6 +157,7 @@ stages:
       - src/autodrive_p3/metrics
       - src/autodrive_p3/openai_client.py
       - src/autodrive_p3/policy
+      - src/autodrive_p3/progress.py
       - src/autodrive_p3/rewards
       - src/autodrive_p3/tracking.py
       - src/autodrive_p3/types.py
@@ -170,6 +171,8 @@ stages:
     params:
       - common.seed
       - evaluate
+    outs:  # every model's answers and per-sample scores (<model>/<benchmark>.parquet), cached: `dvc checkout` restores them
+      - ${common.reports_dir}/evaluate/predictions
     metrics:  # per-model folders reports/evaluate/<model>/<benchmark>/ are rewritten on every run
       - ${common.reports_dir}/evaluate/metrics.json:
           cache: false

@@ -10,76 +10,31 @@ last frame as one image for image_only.
 
 Reads:  ${common.models_dir}/<model>, ${common.data_dir}/p3/<benchmark>/samples.parquet (test, train for ego_mlp),
         ${common.data_dir}/p3/nuscenes/occupancy.parquet, NAVSIM metric cases (evaluate.navsim_cases)
-Writes: reports/evaluate/<model>/<benchmark>/{metrics.json,predictions.parquet}, reports/evaluate/metrics.json
+Writes: reports/evaluate/<model>/<benchmark>/metrics.json, reports/evaluate/metrics.json, and the answers and
+        per-sample scores reports/evaluate/predictions/<model>/<benchmark>.parquet (a cached DVC output)
 Run:    python -m stages.evaluate
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from pathlib import Path
 
-import pyarrow as pa
-
 from autodrive_p3.config import Params, flatten, load_params, to_dict
 from autodrive_p3.data.sources import read_split
-from autodrive_p3.data.store import write_table
-from autodrive_p3.evaluation.baselines import BASELINES, BaselinePolicy, EgoMLP
-from autodrive_p3.evaluation.scoring import (
-    navsim_metrics,
-    nuscenes_metrics,
-    read_cases_folder,
-    score_answers,
-    summary,
+from autodrive_p3.evaluation.run import (
+    answer,
+    json_safe,
+    make_policy,
+    predictions_path,
+    prompt_inputs,
+    resolve_model,
+    score_benchmark,
+    write_results,
 )
-from autodrive_p3.policy.budget import resolve_budget
-from autodrive_p3.policy.generate import make_backend
+from autodrive_p3.evaluation.scoring import read_cases_folder
 from autodrive_p3.tracking import start_run, write_metrics
-
-
-def make_policy(name: str, params: Params):
-    cfg, common = params.evaluate, params.common
-    if name == "ego_mlp":
-        mlps = {}
-        for bench in cfg.benchmarks:
-            mlps[bench] = EgoMLP(cfg.ego_mlp.hidden, cfg.ego_mlp.epochs, cfg.ego_mlp.lr, common.seed)
-            mlps[bench].fit(read_split(common.data_dir, bench, "train", "fast"))
-        return BaselinePolicy(name, mlps)
-    if name in BASELINES:
-        return BaselinePolicy(name)
-    folder = Path(common.models_dir) / name
-    return make_backend(generation_config(params, folder), folder, image_only=not prompt_inputs(name, params)[1])
-
-
-def prompt_inputs(name: str, params: Params) -> tuple[bool, bool]:
-    """(history, video) of the prompts ``name`` was trained on: a GRPO variant's, else the full prompt.
-
-    The no_history and image_only ablations are scored on the input they were trained with (paper Table 5).
-    """
-    variant = name.removeprefix("grpo/")
-    if name.startswith("grpo/") and variant in params.grpo.variants:
-        v = params.grpo.resolve(variant)
-        return bool(v["history"]), bool(v["video"])
-    return True, True
-
-
-def generation_config(params: Params, folder: Path):
-    """``evaluate.generation`` with ``max_new_tokens: 0`` resolved from the train answers in ``folder``'s tokenizer."""
-    cfg, common = params.evaluate, params.common
-    if cfg.generation.max_new_tokens > 0:
-        return cfg.generation
-    from transformers import AutoTokenizer
-
-    tokenizer = AutoTokenizer.from_pretrained(folder)
-    train = [s for b in cfg.benchmarks for s in read_split(common.data_dir, b, "train", cfg.mode)]
-    budget = resolve_budget(0, tokenizer, train, cfg.mode)
-    return dataclasses.replace(cfg.generation, max_new_tokens=budget)
-
-
-def _json_safe(d: dict) -> dict:
-    return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in d.items()}
 
 
 def main(params: Params) -> dict[str, float]:
@@ -91,34 +46,29 @@ def main(params: Params) -> dict[str, float]:
     for b, samples in tests.items():
         if not samples:
             raise ValueError(f"{data}/p3/{b}/samples.parquet: no test samples")
+    train = {b: read_split(data, b, "train", "fast") for b in cfg.benchmarks}
+
+    def answers():  # the train answers a derived generation budget reads (detailed mode: the chains of thought)
+        return [s for b in cfg.benchmarks for s in read_split(data, b, "train", cfg.mode)]
+
     results: dict[str, dict[str, dict]] = {}
     logged = {"evaluate": to_dict(cfg), "common": to_dict(common)}
     with start_run(params.tracking, "evaluate", logged) as tracker:
-        for name in cfg.models:
+        for model in cfg.models:
             t0 = time.perf_counter()
-            policy = make_policy(name, params)
+            name, folder = resolve_model(model, common.models_dir)
+            policy = make_policy(name, folder, params, train, answers=answers)
             results[name] = {}
             if hasattr(policy, "cfg"):  # a model: the generation budget it ran with
                 results[name]["max_new_tokens"] = policy.cfg.max_new_tokens
             history, _ = prompt_inputs(name, params)
             for bench, samples in tests.items():
-                shown = samples if history else [dataclasses.replace(s, history=()) for s in samples]
-                generations = policy.generate(shown, cfg.mode)
-                rows = score_answers(samples, generations, policy.perceives)
-                metrics = summary(rows)
-                if bench == "nuscenes":
-                    metrics.update(nuscenes_metrics(rows, samples, data / "p3" / "nuscenes" / "occupancy.parquet"))
-                else:
-                    bench_metrics, per_sample = navsim_metrics(rows, samples, cases)
-                    metrics.update(bench_metrics)
-                    for r, p in zip(rows, per_sample, strict=True):
-                        r.update(p)
-                folder = out_root / name / bench
-                folder.mkdir(parents=True, exist_ok=True)
-                write_metrics(folder / "metrics.json", _json_safe(metrics))
-                write_table(pa.Table.from_pylist(rows), folder / "predictions.parquet")
+                generations = answer(policy, samples, cfg.mode, history, f"{name} {bench}")
+                occupancy = data / "p3" / "nuscenes" / "occupancy.parquet"
+                metrics, rows = score_benchmark(bench, samples, generations, policy.perceives, occupancy, cases)
+                write_results(out_root / name / bench, metrics, rows, predictions_path(out_root, name, bench))
                 tracker.log_metrics({f"{name}/{bench}/{k}": v for k, v in metrics.items() if not math.isnan(v)})
-                results[name][bench] = _json_safe(metrics)
+                results[name][bench] = json_safe(metrics)
             results[name]["seconds"] = time.perf_counter() - t0
         write_metrics(out_root / "metrics.json", results)
         tracker.log_artifact(out_root / "metrics.json")

@@ -4,7 +4,8 @@ cover the library code it runs.
 Layers (DESIGN.md "Rules of the house"): (types, frames, answer) -> config -> (world, data, metrics) -> rewards ->
 policy -> (training, evaluation) -> cli. A package imports itself and the layers before it, never a package of
 its own layer. Decided where DESIGN.md is silent (docs/architecture.md): ``boxes`` (box geometry), ``atomic``
-(atomic writes) and ``openai_client`` (the HTTP client of OpenAI-compatible servers) sit in the bottom layer;
+(atomic writes), ``openai_client`` (the HTTP client of OpenAI-compatible servers) and ``progress`` (progress bars)
+sit in the bottom layer;
 ``answer`` may name ``types.Sample`` (the renderer's argument); ``tracking`` and ``profiles`` (both only read
 config) sit beside world, data and metrics.
 
@@ -23,7 +24,7 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / "src" / "autodrive_p3"
 
-BOTTOM = {"types", "frames", "boxes", "atomic", "openai_client"}
+BOTTOM = {"types", "frames", "boxes", "atomic", "openai_client", "progress"}
 CONFIG = BOTTOM | {"answer", "config"}
 MIDDLE = CONFIG | {"world", "data", "metrics", "tracking", "profiles"}
 
@@ -34,6 +35,7 @@ MAY_IMPORT: dict[str, set[str]] = {
     "boxes": set(),
     "atomic": set(),
     "openai_client": set(),
+    "progress": set(),
     "answer": {"types"},  # the renderer's argument type
     "config": BOTTOM | {"answer"},
     "world": CONFIG,

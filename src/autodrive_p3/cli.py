@@ -185,6 +185,63 @@ def score_nuscenes(
     print(f"wrote {out}")
 
 
+@app.command()
+def evaluate(
+    model: str = typer.Argument(
+        ...,
+        help="a model folder, a name under models_dir (sft, grpo/p3), a baseline (constant_velocity, ego_mlp, "
+        "gt), or models:/<name>@<alias> once the registry lands",
+    ),
+    benchmark: str = typer.Option(..., help="nuscenes or navsim"),
+    samples: Path = typer.Option(..., help="P3 samples Parquet (data/p3/<benchmark>/samples.parquet)"),
+    out: Path = typer.Option(..., help="folder for metrics.json and predictions.parquet"),
+    occupancy: Path | None = typer.Option(
+        None, help="nuScenes collision GT (default: occupancy.parquet next to --samples)"
+    ),
+    cases: Path | None = typer.Option(
+        None, help="NAVSIM metric cases folder (default: <data_dir>/<evaluate.navsim_cases>)"
+    ),
+    mode: str | None = typer.Option(None, help="prompt variant: fast or detailed (default: evaluate.mode)"),
+    backend: str | None = typer.Option(
+        None, help="hf (in process) or openai (a vLLM server; default: evaluate.generation)"
+    ),
+    split: str = typer.Option("test", help="which split of --samples answers (ego_mlp is fitted on its train split)"),
+    max_samples: int = typer.Option(0, help="the first N samples of the split (0: all)"),
+    max_new_tokens: int | None = typer.Option(
+        None, help="generation budget (default: evaluate.generation; 0: derived from the train answers of --samples)"
+    ),
+    root: Path | None = typer.Option(
+        None, help="where sample frame paths are relative to (default: the project root)"
+    ),
+    params: Path | None = typer.Option(None, help=PARAMS_HELP),
+) -> None:
+    """Answer and score one benchmark's samples with one model, by the evaluate stage's own scoring functions."""
+    import dataclasses
+    import json
+
+    from autodrive_p3.config import load_params
+    from autodrive_p3.evaluation.run import evaluate_model
+    from autodrive_p3.tracking import project_root
+
+    if backend not in (None, "hf", "openai"):
+        raise typer.BadParameter(f"--backend must be hf or openai, got {backend!r}")
+    if mode not in (None, "fast", "detailed"):
+        raise typer.BadParameter(f"--mode must be fast or detailed, got {mode!r}")
+    p = load_params(_params(params))
+    generation = p.evaluate.generation
+    if backend is not None:
+        generation = dataclasses.replace(generation, backend=backend)
+    if max_new_tokens is not None:
+        generation = dataclasses.replace(generation, max_new_tokens=max_new_tokens)
+    if mode is not None:
+        p = dataclasses.replace(p, evaluate=dataclasses.replace(p.evaluate, mode=mode))
+    metrics = evaluate_model(
+        model, benchmark, samples, out, p, occupancy, cases, split, max_samples, generation, root or project_root()
+    )
+    print(json.dumps(metrics, indent=2, sort_keys=True))
+    print(f"wrote {out / 'metrics.json'} and {out / 'predictions.parquet'}", file=sys.stderr)
+
+
 def _bar(desc: str, unit: str):
     """A tqdm bar driven by the builders' ``progress(n, total)`` callback."""
     from tqdm import tqdm

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 
 import pyarrow.parquet as pq
 import pytest
@@ -35,7 +36,7 @@ def test_evaluate_stage(tmp_path, monkeypatch):
     for bench, key in (("nuscenes", "uniad/l2_avg"), ("nuscenes", "stp3/collision_avg"), ("navsim", "pdms_v1")):
         assert report["base"][bench][key] == report["constant_velocity"][bench][key]
     assert report["base"]["nuscenes"]["perception"] == 0.0
-    preds = pq.read_table(tmp_path / "reports/evaluate/ego_mlp/navsim/predictions.parquet").to_pylist()
+    preds = pq.read_table(tmp_path / "reports/evaluate/predictions/ego_mlp/navsim.parquet").to_pylist()
     assert len(preds) == 2 and all(r["parsed"] for r in preds) and "pdms_v1" in preds[0]
     per_model = json.loads((tmp_path / "reports/evaluate/base/nuscenes/metrics.json").read_text())
     assert per_model == report["base"]["nuscenes"]
@@ -53,6 +54,7 @@ def test_evaluate_stage(tmp_path, monkeypatch):
 
 def test_zero_max_new_tokens_is_derived_from_the_train_answers(tmp_path, monkeypatch):
     from autodrive_p3.data.sources import read_split
+    from autodrive_p3.evaluation.run import generation_config
     from autodrive_p3.policy.budget import sample_budget
     from autodrive_p3.policy.model import load_policy
 
@@ -64,9 +66,9 @@ def test_zero_max_new_tokens_is_derived_from_the_train_answers(tmp_path, monkeyp
     params = dataclasses.replace(params, evaluate=dataclasses.replace(params.evaluate, generation=gen))
     train = [s for b in params.evaluate.benchmarks for s in read_split(params.common.data_dir, b, "train", "fast")]
     expected = sample_budget(load_policy(folder)[1].tokenizer, train, "fast")
-    assert evaluate.generation_config(params, folder).max_new_tokens == expected > 16
-    fixed = dataclasses.replace(params.evaluate, generation=dataclasses.replace(gen, max_new_tokens=5))
-    assert evaluate.generation_config(dataclasses.replace(params, evaluate=fixed), folder).max_new_tokens == 5
+    assert generation_config(gen, folder, lambda: train, "fast").max_new_tokens == expected > 16
+    fixed = dataclasses.replace(gen, max_new_tokens=5)
+    assert generation_config(fixed, folder, lambda: [], "fast").max_new_tokens == 5
 
 
 def test_grpo_variants_are_scored_on_the_prompts_they_were_trained_on():
@@ -75,3 +77,67 @@ def test_grpo_variants_are_scored_on_the_prompts_they_were_trained_on():
     assert evaluate.prompt_inputs("grpo/p3", params) == (True, True)
     assert evaluate.prompt_inputs("grpo/no_history", params) == (False, True)
     assert evaluate.prompt_inputs("grpo/image_only", params) == (True, False)
+
+
+def test_evaluate_command_gives_the_stage_numbers(tmp_path, monkeypatch, capsys):
+    """`autodrive-p3 evaluate MODEL` on the stage's inputs: the same metrics and per-sample rows as the stage
+    (latency aside), for a model folder (by name and by path) and the baselines, on both benchmarks."""
+    import yaml
+
+    from autodrive_p3.cli import main as cli
+    from autodrive_p3.evaluation.run import predictions_path
+
+    tmp_params(tmp_path, monkeypatch)  # cwd and MLflow store in tmp_path
+    raw = yaml.safe_load((REPO_ROOT / "params.yaml").read_text())
+    raw["common"].update(data_dir="data", models_dir="models", reports_dir="reports")
+    raw["evaluate"].update(models=["base", "ego_mlp", "gt"])
+    raw["evaluate"]["generation"]["max_new_tokens"] = 4
+    raw["evaluate"]["ego_mlp"]["epochs"] = 20
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(raw))
+    params = load_params(tmp_path / "params.yaml")
+    write_fixture(tmp_path, n_train=3, n_test=2)
+    write_eval_fixture(tmp_path)
+    base_model.main(params)
+    evaluate.main(params)
+    timing = {"latency_mean_s", "latency_p90_s", "hz", "max_new_tokens"}
+    for model in ("base", str(tmp_path / "models" / "base"), "ego_mlp", "gt"):
+        name = "base" if model.endswith("base") else model
+        for bench in ("nuscenes", "navsim"):
+            out = tmp_path / "cli" / name / bench
+            argv = ["evaluate", model, "--benchmark", bench, "--samples", f"data/p3/{bench}/samples.parquet"]
+            assert cli([*argv, "--out", str(out)]) == 0
+            printed = json.loads(capsys.readouterr().out)
+            stage = json.loads((tmp_path / "reports/evaluate" / name / bench / "metrics.json").read_text())
+            mine = json.loads((out / "metrics.json").read_text())
+            assert printed == mine
+            assert {k: v for k, v in mine.items() if k not in timing} == {
+                k: v for k, v in stage.items() if k not in timing
+            }, (model, bench)
+            stage_rows = pq.read_table(predictions_path(tmp_path / "reports/evaluate", name, bench)).to_pylist()
+            cli_rows = pq.read_table(out / "predictions.parquet").to_pylist()
+            for rows in (stage_rows, cli_rows):
+                for r in rows:
+                    del r["latency_s"]
+                    r.update({k: "nan" for k, v in r.items() if isinstance(v, float) and math.isnan(v)})
+            assert cli_rows == stage_rows, (model, bench)
+    assert (
+        mine.get("max_new_tokens") is None
+        and json.loads((tmp_path / "cli/base/navsim/metrics.json").read_text())["max_new_tokens"] == 4
+    )
+
+
+@pytest.mark.parametrize(
+    ("model", "message"),
+    [
+        ("models:/p3-policy@champion", "models:/p3-policy@champion: model registry URIs are not supported yet"),
+        ("no-such-model", "no-such-model: not a model folder"),
+    ],
+)
+def test_evaluate_command_names_a_model_it_cannot_resolve(tmp_path, monkeypatch, capsys, model, message):
+    tmp_params(tmp_path, monkeypatch)
+    write_fixture(tmp_path, n_train=1, n_test=1)
+    from autodrive_p3.cli import main as cli
+
+    argv = ["evaluate", model, "--benchmark", "nuscenes", "--samples", "data/p3/nuscenes/samples.parquet"]
+    assert cli([*argv, "--out", "o"]) == 1
+    assert capsys.readouterr().err.startswith(f"error: {message}")

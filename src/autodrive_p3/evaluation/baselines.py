@@ -27,7 +27,7 @@ import numpy as np
 import torch
 
 from autodrive_p3.answer import Mode, target_text
-from autodrive_p3.policy.generate import Generation
+from autodrive_p3.policy.generate import Generation, Progress
 from autodrive_p3.types import COMMANDS, HISTORY, HORIZON, STEP_S, Sample
 
 BASELINES = ("constant_velocity", "ego_mlp", "gt")
@@ -119,10 +119,12 @@ class BaselinePolicy:
             return plan_answer(sample, constant_velocity(sample))
         return plan_answer(sample, self.mlps[sample.source].predict(sample))
 
-    def generate(self, samples: list[Sample], mode: Mode) -> list[Generation]:
+    def generate(self, samples: list[Sample], mode: Mode, progress: Progress | None = None) -> list[Generation]:
         out = []
         for s in samples:
             t0 = time.perf_counter()
             text = self.answer(s, mode)
             out.append(Generation(s.sample_id, text, time.perf_counter() - t0, 0))
+            if progress:
+                progress(1)
         return out

@@ -1,7 +1,7 @@
 """Statistics of a multi-seed reproduction: per-seed means with confidence intervals, and paired differences.
 
 Inputs are the evaluate stage's own files of each seed's run (``reports/evaluate/metrics.json`` and the per-model
-``predictions.parquet``), so every figure of ``reports/reproduction/`` is computed from the runs, never typed.
+predictions Parquet), so every figure of ``reports/reproduction/`` is computed from the runs, never typed.
 
 * :func:`over_seeds`: ``{"mean", "ci95", "per_seed"}`` of one metric over seeds; the interval is Student's t over
   the seed means (3 seeds: t(0.975, 2) = 4.30, wide on purpose: it is the seed-to-seed spread that a reader
@@ -111,7 +111,7 @@ def collect_run(
 ) -> list[dict]:
     """Per-sample values of every reported metric for ``models``, from one run's evaluate outputs.
 
-    Reads ``<reports_dir>/evaluate/<model>/<benchmark>/predictions.parquet`` (the stage's own answers and scores),
+    Reads ``<reports_dir>/evaluate/predictions/<model>/<benchmark>.parquet`` (the stage's own answers and scores),
     the test samples and, for nuScenes, ``occupancy.parquet``. One row per (model, benchmark, sample):
     ``model, benchmark, sample_id`` and each metric of :data:`NUSCENES_METRICS` / :data:`NAVSIM_METRICS` /
     :data:`COMMON_METRICS` that applies (``unparsable_rate`` as 0 / 1; perception / prediction NaN for baselines).
@@ -119,13 +119,14 @@ def collect_run(
     import pyarrow.parquet as pq
 
     from autodrive_p3.data.sources import read_split
+    from autodrive_p3.evaluation.run import predictions_path
     from autodrive_p3.evaluation.scoring import load_occupancy
 
     rows: list[dict] = []
     for bench in ("nuscenes", "navsim"):
         samples = {s.sample_id: s for s in read_split(data_dir, bench, split, "fast")}
         for model in models:
-            path = Path(reports_dir) / "evaluate" / model / bench / "predictions.parquet"
+            path = predictions_path(Path(reports_dir) / "evaluate", model, bench)
             if not path.is_file():
                 continue
             pred = pq.read_table(path).to_pylist()

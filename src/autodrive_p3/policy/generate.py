@@ -24,7 +24,7 @@ from __future__ import annotations
 import base64
 import os
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -54,11 +54,14 @@ class GenerationError(RuntimeError):
     """The backend failed (server unreachable, HTTP error): an infrastructure failure, not an unparsable answer."""
 
 
+Progress = Callable[[int], object]  # called with the number of samples just answered (a progress bar's update)
+
+
 class Backend(Protocol):
     name: str
     perceives: bool  # answers perception / prediction (models do; trajectory-only baselines do not)
 
-    def generate(self, samples: list[Sample], mode: Mode) -> list[Generation]: ...
+    def generate(self, samples: list[Sample], mode: Mode, progress: Progress | None = None) -> list[Generation]: ...
 
 
 def user_messages(text: str, part: str = "video") -> list[dict]:
@@ -109,7 +112,7 @@ class HFBackend:
         self.model, self.processor, self.cfg, self.root = model.eval(), processor, cfg, root
         self.image_only = image_only  # the last frame as one image (a model trained by the image_only variant)
 
-    def generate(self, samples: list[Sample], mode: Mode) -> list[Generation]:
+    def generate(self, samples: list[Sample], mode: Mode, progress: Progress | None = None) -> list[Generation]:
         if self.cfg.temperature > 0:
             torch.manual_seed(0)
         by_size: dict[tuple[int, int], list[int]] = {}
@@ -131,6 +134,8 @@ class HFBackend:
                 per = (time.perf_counter() - t0) / len(chunk)
                 for i, s, (text, n) in zip(idx[k : k + self.cfg.batch_size], chunk, answers, strict=True):
                     out[i] = Generation(s.sample_id, text, per, n)
+                if progress:
+                    progress(len(chunk))
         return out  # type: ignore[return-value]
 
 
@@ -191,7 +196,7 @@ class OpenAIBackend:
             raise GenerationError(f"{self.url}: sample {sample.sample_id}: {e}") from None
         return Generation(sample.sample_id, r.text or "", r.latency_s, r.completion_tokens)
 
-    def generate(self, samples: list[Sample], mode: Mode) -> list[Generation]:
+    def generate(self, samples: list[Sample], mode: Mode, progress: Progress | None = None) -> list[Generation]:
         key = self.api_key()
         with (
             ChatClient(
@@ -199,7 +204,12 @@ class OpenAIBackend:
             ) as client,
             ThreadPoolExecutor(max_workers=self.cfg.concurrency) as pool,
         ):
-            return list(pool.map(lambda s: self._answer(client, s, mode), samples))
+            out = []
+            for g in pool.map(lambda s: self._answer(client, s, mode), samples):  # in input order
+                out.append(g)
+                if progress:
+                    progress(1)
+            return out
 
 
 def make_backend(

@@ -1,0 +1,48 @@
+"""The evaluate stage under real DVC: every file it writes is declared in dvc.yaml, and the per-model predictions are
+a cached output that ``dvc checkout`` restores (they were not outputs at all: a fresh clone had none)."""
+
+from __future__ import annotations
+
+import shutil
+import sys
+
+import yaml
+
+from tests.e2e.test_repro import fresh_repo
+from tests.factories import write_eval_fixture, write_fixture
+
+
+def test_checkout_restores_the_predictions(tmp_path):
+    repo = tmp_path / "repo"
+    repo.mkdir()
+    run = fresh_repo(repo)
+    shutil.rmtree(repo / "reports" / "evaluate")  # the committed reference figures: look at what this run writes
+    write_fixture(repo, n_train=2, n_test=2)
+    write_eval_fixture(repo)
+    for model in ("base", "sft", "grpo/p3"):  # the stage's deps; the baselines below answer, no model loads
+        (repo / "models" / model).mkdir(parents=True)
+        (repo / "models" / model / "config.json").write_text("{}")
+    params = yaml.safe_load((repo / "params.yaml").read_text())
+    params["evaluate"]["models"] = ["constant_velocity", "gt"]
+    (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+
+    first = run(sys.executable, "-m", "dvc", "repro", "--single-item", "evaluate")
+    assert first.returncode == 0, first.stdout[-3000:] + first.stderr[-3000:]
+    written = {p.relative_to(repo).as_posix() for p in (repo / "reports" / "evaluate").rglob("*") if p.is_file()}
+    predictions = {p for p in written if p.startswith("reports/evaluate/predictions/")}
+    assert predictions == {f"reports/evaluate/predictions/{m}/{b}.parquet" for m in params["evaluate"]["models"]
+                           for b in ("nuscenes", "navsim")}  # fmt: skip
+    per_model = {
+        f"reports/evaluate/{m}/{b}/metrics.json" for m in ("constant_velocity", "gt") for b in ("nuscenes", "navsim")
+    }
+    dvc_own = {"reports/evaluate/.gitignore"}  # DVC keeps its cached output out of git
+    assert written == predictions | per_model | {"reports/evaluate/metrics.json"} | dvc_own
+
+    before = {p: (repo / p).read_bytes() for p in predictions}
+    for p in predictions:
+        (repo / p).unlink()
+    checkout = run(sys.executable, "-m", "dvc", "checkout", "evaluate")
+    assert checkout.returncode == 0, checkout.stderr[-3000:]
+    assert {p: (repo / p).read_bytes() for p in predictions} == before
+    again = run(sys.executable, "-m", "dvc", "repro", "--single-item", "evaluate")
+    assert again.returncode == 0 and "Running stage" not in again.stdout, again.stdout[-3000:]
