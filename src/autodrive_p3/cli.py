@@ -349,6 +349,11 @@ def show(
         help="dataset roots <world>/{nuscenes,navsim} for the calibration "
         "(default: <data_dir>/world; 'none' skips the trajectory projection)",
     ),  # fmt: skip
+    predictions: Path | None = typer.Option(
+        None,
+        help="a predictions file (the evaluate stage's, or JSONL: sample_id + text or planning): the model's "
+        "boxes, actions and plan beside the ground truth",
+    ),
     params: Path | None = typer.Option(None, help="data_dir and nuScenes version from here; " + PARAMS_HELP),
 ) -> None:
     """A PNG of one sample: frames, key-object boxes and labels, GT trajectory on the front image, and a BEV."""
@@ -358,7 +363,14 @@ def show(
     p = load_params(_params(params))
     data_dir = Path(p.common.data_dir)
     roots = None if str(world) == "none" else (world or data_dir / "world")
-    print(show_sample(sample_id, data_dir, roots, p.build_data.nuscenes_version, out))
+    record = None
+    if predictions is not None:
+        from autodrive_p3.evaluation.predictions import read_predictions
+
+        record = next((r for r in read_predictions(predictions) if r["sample_id"] == sample_id), None)
+        if record is None:
+            raise KeyError(f"{predictions}: no prediction for sample {sample_id!r}")
+    print(show_sample(sample_id, data_dir, roots, p.build_data.nuscenes_version, out, record))
 
 
 if __name__ == "__main__":

@@ -125,3 +125,47 @@ def test_cli_show(world, params):
     assert (tmp_path / "s07.png").stat().st_size > 10_000
     r = CliRunner().invoke(app, ["show", "nope", "--params", str(REPO_ROOT / "params.yaml")])
     assert r.exit_code != 0 and "sample 'nope' not found" in str(r.exception)
+
+
+@pytest.mark.parametrize("source", ["nuscenes", "navsim"])
+def test_show_overlays_a_models_answer(world, params, source, capsys):
+    """`show SAMPLE_ID --predictions F`: the model's boxes, labels, actions and plan drawn beside the GT (camera and
+    BEV); the plan is projected like the GT future; a record of another sample is named as missing."""
+    from PIL import Image
+
+    from autodrive_p3.answer import target_text
+    from autodrive_p3.cli import main
+    from autodrive_p3.data.show import find_sample, navsim_trajectory_pixels, nuscenes_trajectory_pixels, overlay
+
+    tmp_path = world[0]
+    sample_id = "s06" if source == "nuscenes" else navsim_tiny.token(3)
+    sample = find_sample(sample_id, [tmp_path / "data/p3" / source / "samples.parquet"])
+    moved = dataclasses.replace(sample, future=[(x + 1.5, y) for x, y in sample.future])  # 1.5 m to the right
+    record = {"sample_id": sample_id, "text": target_text(moved, "fast")}
+    answer = overlay(record, sample)
+    assert answer.note == "parsed" and answer.plan[:, 0] == pytest.approx(np.asarray(sample.future)[:, 0] + 1.5)
+    assert [label for _, label in answer.boxes] == [f"{o.label} -> {o.action}" for o in sample.key_objects]
+    world_dir = tmp_path / "data/world" / source
+    if source == "nuscenes":
+        gt, plan = (nuscenes_trajectory_pixels(sample, world_dir, "v1.0-p3synth", p) for p in (None, answer.plan))
+    else:
+        gt, plan = (navsim_trajectory_pixels(sample, world_dir, p) for p in (None, answer.plan))
+    assert np.all(plan[:, 0] > gt[:, 0])  # to the right of the GT on the image too
+    broken = overlay({"sample_id": sample_id, "text": "drive on", "planning": sample.future, "fallback": True}, sample)
+    assert (
+        broken.boxes == () and broken.note.startswith("unparsable (missing_tag") and "constant velocity" in broken.note
+    )
+
+    preds = tmp_path / f"preds-{source}.jsonl"
+    preds.write_text(json.dumps(record) + "\n")
+    args = ["show", sample_id, "--params", str(REPO_ROOT / "params.yaml")]
+    assert main([*args, "--out", "gt.png"]) == 0
+    assert main([*args, "--out", "both.png", "--predictions", str(preds)]) == 0
+    gt_png, both_png = (
+        np.asarray(Image.open(tmp_path / f).convert("RGB")).astype(int) for f in ("gt.png", "both.png")
+    )
+    assert gt_png.shape == both_png.shape and np.abs(gt_png - both_png).sum() > 0
+    preds.write_text(json.dumps({**record, "sample_id": "other"}) + "\n")
+    capsys.readouterr()
+    assert main([*args, "--predictions", str(preds)]) == 1
+    assert f"no prediction for sample '{sample_id}'" in capsys.readouterr().err
