@@ -242,6 +242,34 @@ def evaluate(
     print(f"wrote {out / 'metrics.json'} and {out / 'predictions.parquet'}", file=sys.stderr)
 
 
+@app.command()
+def gallery(
+    predictions: Path = typer.Option(
+        ...,
+        help="a predictions file: the evaluate stage's or `evaluate`'s predictions Parquet, or JSONL / Parquet "
+        "with sample_id + text or planning",
+    ),
+    out: Path = typer.Option(..., help="folder for index.html and the copied frames"),
+    samples: list[Path] = typer.Option(
+        None,
+        help="samples Parquet of the records (repeatable; default: <data_dir>/p3/{nuscenes,navsim}/samples.parquet)",
+    ),
+    root: Path | None = typer.Option(
+        None, help="where sample frame paths are relative to (default: the project root)"
+    ),
+    params: Path | None = typer.Option(None, help="data_dir from here; " + PARAMS_HELP),
+) -> None:
+    """A static HTML page of a model's answers: one card per sample, sortable by error, filterable by command and
+    failure reason (no network: frames copied beside it, script inline)."""
+    from autodrive_p3.config import load_params
+    from autodrive_p3.evaluation.gallery import build_gallery
+    from autodrive_p3.tracking import project_root
+
+    data_dir = Path(load_params(_params(params)).common.data_dir)
+    files = samples or [data_dir / "p3" / s / "samples.parquet" for s in ("nuscenes", "navsim")]
+    print(build_gallery(predictions, files, out, root or project_root()))
+
+
 def _bar(desc: str, unit: str):
     """A tqdm bar driven by the builders' ``progress(n, total)`` callback."""
     from tqdm import tqdm
