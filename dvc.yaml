@@ -6,6 +6,7 @@ stages:
       - src/autodrive_p3/boxes.py
       - src/autodrive_p3/config.py
       - src/autodrive_p3/frames.py
+      - src/autodrive_p3/progress.py
       - src/autodrive_p3/tracking.py
       - src/autodrive_p3/types.py
       - src/autodrive_p3/world
@@ -26,6 +27,7 @@ stages:
       - src/autodrive_p3/config.py
       - src/autodrive_p3/data
       - src/autodrive_p3/frames.py
+      - src/autodrive_p3/progress.py
       - src/autodrive_p3/tracking.py
       - src/autodrive_p3/types.py
       - ${common.data_dir}/${build_data.nuscenes_root}

@@ -22,6 +22,7 @@ from pathlib import Path
 
 from autodrive_p3.config import Params, load_params, to_dict
 from autodrive_p3.data.build import navsim_to_files, nuscenes_to_files, rules_from
+from autodrive_p3.progress import counter
 from autodrive_p3.tracking import start_run, write_metrics
 
 
@@ -32,6 +33,7 @@ def main(params: Params) -> dict[str, float]:
     for source in ("nuscenes", "navsim"):
         t0 = time.perf_counter()
         out = data / "p3" / source
+        bar, update = counter(f"build_data {source}", "key frame" if source == "nuscenes" else "log")
         if source == "nuscenes":
             build = nuscenes_to_files(
                 data / cfg.nuscenes_root,
@@ -41,6 +43,7 @@ def main(params: Params) -> dict[str, float]:
                 out / "occupancy.parquet",
                 out / "frames",
                 rules,
+                progress=update,
                 workers=cfg.workers,
                 val_fraction=cfg.val_fraction,
                 seed=params.common.seed,
@@ -54,9 +57,11 @@ def main(params: Params) -> dict[str, float]:
                 rules,
                 cfg.navsim_frame_interval,
                 cfg.large_vehicle_length_m,
+                progress=update,
                 val_fraction=cfg.val_fraction,
                 seed=params.common.seed,
             )
+        bar.close()
         seconds = time.perf_counter() - t0
         n = len(build.samples)
         metrics[f"{source}_samples"] = float(n)

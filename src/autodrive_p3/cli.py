@@ -271,18 +271,10 @@ def gallery(
 
 
 def _bar(desc: str, unit: str):
-    """A tqdm bar driven by the builders' ``progress(n, total)`` callback."""
-    from tqdm import tqdm
+    """A progress bar driven by the builders' ``progress(n, total)`` callback (quiet under CI / without a TTY)."""
+    from autodrive_p3.progress import counter
 
-    bar = tqdm(desc=desc, unit=unit)
-
-    def update(n: int, total: int) -> None:
-        if bar.total != total:
-            bar.total = total
-            bar.refresh()
-        bar.update(n)
-
-    return bar, update
+    return counter(desc, unit)
 
 
 def _fail(e: Exception) -> typer.Exit:

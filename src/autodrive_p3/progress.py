@@ -26,3 +26,16 @@ def bar(desc: str, total: int | None = None, unit: str = "it"):
     from tqdm import tqdm
 
     return tqdm(total=total, desc=desc, unit=unit, disable=quiet(), dynamic_ncols=True)
+
+
+def counter(desc: str, unit: str):
+    """``(bar, update)``: a :func:`bar` and the builders' ``progress(n, total)`` callback that drives it."""
+    b = bar(desc, unit=unit)
+
+    def update(n: int, total: int) -> None:
+        if b.total != total:
+            b.total = total
+            b.refresh()
+        b.update(n)
+
+    return b, update

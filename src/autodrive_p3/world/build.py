@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from autodrive_p3.config import WorldConfig, WorldSourceConfig
+from autodrive_p3.progress import bar
 from autodrive_p3.world.camera import navsim_rig, nuscenes_front
 from autodrive_p3.world.scenario import generate_scene
 from autodrive_p3.world.sim import simulate
@@ -56,11 +57,20 @@ def _replace_dir(tmp: Path, out: Path) -> None:
         shutil.rmtree(old)
 
 
-def _map(fn: Callable, jobs: list[tuple], workers: int) -> list[Any]:
-    if workers <= 1 or len(jobs) <= 1:
-        return [fn(*j) for j in jobs]
-    with ProcessPoolExecutor(workers) as ex:
-        return list(ex.map(fn, *zip(*jobs, strict=True)))
+def _map(fn: Callable, jobs: list[tuple], workers: int, desc: str) -> list[Any]:
+    """``fn(*job)`` of every job, in order (``workers`` processes), with a progress bar of scenes."""
+    out = []
+    with bar(desc, len(jobs), "scene") as b:
+        if workers <= 1 or len(jobs) <= 1:
+            for j in jobs:
+                out.append(fn(*j))
+                b.update(1)
+            return out
+        with ProcessPoolExecutor(workers) as ex:
+            for r in ex.map(fn, *zip(*jobs, strict=True)):
+                out.append(r)
+                b.update(1)
+    return out
 
 
 def _nuscenes_job(tmp: str, cfg: WorldConfig, src: WorldSourceConfig, seed: int, index: int, name: str):
@@ -86,7 +96,8 @@ def build_nuscenes(cfg: WorldConfig, seed: int, out: Path) -> dict[str, float]:
     if tmp.exists():
         shutil.rmtree(tmp)
     tmp.mkdir(parents=True)
-    results = _map(_nuscenes_job, [(str(tmp), cfg, src, seed, i, n) for i, n in enumerate(names)], cfg.workers)
+    jobs = [(str(tmp), cfg, src, seed, i, n) for i, n in enumerate(names)]
+    results = _map(_nuscenes_job, jobs, cfg.workers, "world nuscenes")
     records = {k: [] for k in TABLES}
     records.update(static_tables(seed))
     for rec, _ in results:
@@ -137,7 +148,8 @@ def build_navsim(cfg: WorldConfig, seed: int, out: Path) -> dict[str, float]:
     if tmp.exists():
         shutil.rmtree(tmp)
     tmp.mkdir(parents=True)
-    results = _map(_navsim_job, [(str(tmp), cfg, src, seed, i, sp) for i, sp in enumerate(splits)], cfg.workers)
+    jobs = [(str(tmp), cfg, src, seed, i, sp) for i, sp in enumerate(splits)]
+    results = _map(_navsim_job, jobs, cfg.workers, "world navsim")
     for split in sorted(set(splits)):
         write_cases(tmp / "metric_cases" / f"{split}.jsonl", [c for sp, cs, _ in results if sp == split for c in cs])
     _replace_dir(tmp, out)
