@@ -65,9 +65,9 @@ mutate: setup
 	$(BIN)/python benchmarks/mutation_score.py '$(MUTANTS)'
 
 # MLflow 3.18's UI opens in its GenAI view (a browser-wide setting) whatever the experiment's type tag says; the
-# workflowType parameter opens the training runs.
+# printed URL (workflowType=machine_learning) opens the experiment on its training runs (docs/desk.md).
 mlflow-ui: setup
-	@echo "MLflow UI: http://127.0.0.1:5000/#/experiments?workflowType=machine_learning"
+	@echo "MLflow UI, training runs: $$($(BIN)/python -m autodrive_p3.tracking --ui-url)"
 	$(BIN)/mlflow ui --host 127.0.0.1 --port 5000 --workers 1 --backend-store-uri "$$($(BIN)/python -m autodrive_p3.tracking)"
 
 prefect-ui: setup

@@ -312,7 +312,24 @@ def start_run(cfg: TrackingConfig, run_name: str, params: dict[str, Any], tags: 
     return tracker
 
 
-if __name__ == "__main__":  # `python -m autodrive_p3.tracking` prints the resolved store URI (used by make mlflow-ui)
+def ui_url(cfg: TrackingConfig, base: str = "http://127.0.0.1:5000") -> str:
+    """The MLflow UI's page of ``cfg.experiment`` on its runs table (the experiments list before the first run).
+
+    MLflow 3.18's UI chooses GenAI or Machine-learning views by a browser-wide workflow type (GenAI by default), not
+    by the experiment's type tag; ``workflowType=machine_learning`` in the URL selects the runs.
+    """
+    import mlflow
+
+    uri = resolve_uri(cfg.uri)
+    experiment = None
+    if not uri.startswith("sqlite:///") or Path(uri[len("sqlite:///") :]).exists():  # never create a store here
+        experiment = mlflow.MlflowClient(uri).get_experiment_by_name(cfg.experiment)
+    page = f"experiments/{experiment.experiment_id}" if experiment is not None else "experiments"
+    return f"{base}/#/{page}?workflowType=machine_learning"
+
+
+if __name__ == "__main__":  # `python -m autodrive_p3.tracking [--ui-url]`: the resolved store URI, or the UI page
     from autodrive_p3.config import load_params
 
-    print(resolve_uri(load_params().tracking.uri))
+    tracking = load_params().tracking
+    print(ui_url(tracking) if sys.argv[1:] == ["--ui-url"] else resolve_uri(tracking.uri))

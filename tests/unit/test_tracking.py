@@ -185,3 +185,14 @@ def test_experiments_are_training_experiments_so_the_ui_opens_on_the_runs(cfg):
             pass
     assert client.get_experiment(old).tags[EXPERIMENT_KIND] == "custom_model_development"
     assert client.get_experiment(chosen).tags[EXPERIMENT_KIND] == "genai_development"
+
+
+def test_the_ui_url_opens_the_experiment_on_its_runs(cfg, tmp_path):
+    from autodrive_p3.tracking import ui_url
+
+    assert ui_url(cfg) == "http://127.0.0.1:5000/#/experiments?workflowType=machine_learning"  # no store yet
+    assert not (tmp_path / "mlflow.db").exists()  # and none made by asking
+    with MlflowTracker(cfg, "unit"):
+        pass
+    experiment_id = mlflow.MlflowClient(cfg.uri).get_experiment_by_name(cfg.experiment).experiment_id
+    assert ui_url(cfg) == f"http://127.0.0.1:5000/#/experiments/{experiment_id}?workflowType=machine_learning"

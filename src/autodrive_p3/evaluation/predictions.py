@@ -1,6 +1,7 @@
 """Score a predictions file by the evaluate stage's rules (``autodrive-p3 score nuscenes | navsim``).
 
-A predictions file is the evaluate stage's own ``reports/evaluate/<model>/<benchmark>/predictions.parquet``, or any
+A predictions file is the evaluate stage's own ``reports/evaluate/predictions/<model>/<benchmark>.parquet`` (or the
+``predictions.parquet`` of ``autodrive-p3 evaluate``), or any
 ``.jsonl`` (one JSON object per line) / ``.parquet`` with one record per sample:
 
 * ``sample_id`` (str, required): a sample of the samples Parquet (its ``future``, key objects and ``metric_ref``);
