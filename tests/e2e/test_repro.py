@@ -80,6 +80,8 @@ def test_dvc_repro_runs_every_stage(repro):
     # the GT trajectory is the sanity upper bound of the open-loop metric
     assert metrics["gt"]["nuscenes"]["stp3/l2_avg"] < 0.01
     assert (repo / "reports/dataset_report/dataset_report.md").exists()
+    # the per-model answers are a DVC output of evaluate, left in place by the repro (P3-17)
+    assert (repo / "reports/evaluate/predictions/sft/nuscenes.parquet").is_file()
 
 
 @pytest.mark.e2e
