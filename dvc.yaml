@@ -6,6 +6,7 @@ stages:
       - src/autodrive_p3/boxes.py
       - src/autodrive_p3/config.py
       - src/autodrive_p3/frames.py
+      - src/autodrive_p3/progress.py
       - src/autodrive_p3/tracking.py
       - src/autodrive_p3/types.py
       - src/autodrive_p3/world
@@ -27,6 +28,7 @@ stages:
       - src/autodrive_p3/config.py
       - src/autodrive_p3/data
       - src/autodrive_p3/frames.py
+      - src/autodrive_p3/progress.py
       - src/autodrive_p3/tracking.py
       - src/autodrive_p3/types.py
       - ${common.data_dir}/${build_data.nuscenes_root}
@@ -158,6 +160,7 @@ stages:
       - src/autodrive_p3/metrics
       - src/autodrive_p3/openai_client.py
       - src/autodrive_p3/policy
+      - src/autodrive_p3/progress.py
       - src/autodrive_p3/rewards
       - src/autodrive_p3/tracking.py
       - src/autodrive_p3/types.py
@@ -171,6 +174,8 @@ stages:
     params:
       - common.seed
       - evaluate
+    outs:  # every model's answers and per-sample scores (<model>/<benchmark>.parquet), cached: `dvc checkout` restores them
+      - ${common.reports_dir}/evaluate/predictions
     metrics:  # per-model folders reports/evaluate/<model>/<benchmark>/ are rewritten on every run
       - ${common.reports_dir}/evaluate/metrics.json:
           cache: false

@@ -22,6 +22,28 @@ def _params(path: Path | None) -> Path:
     return path if path is not None else find_params()
 
 
+def command():
+    """The click command of :data:`app` with every help text escaped from Rich markup.
+
+    Typer renders help through Rich, which reads ``[...]`` as a style tag and drops it: ``[[x, y, h] x 8]`` printed
+    as ``[ x 8]``. Escaping here, once, covers every command a module adds to the app.
+    """
+    from rich.markup import escape
+    from typer.core import TyperGroup
+
+    root = typer.main.get_command(app)
+    todo = [root]
+    while todo:
+        cmd = todo.pop()
+        cmd.help = escape(cmd.help) if cmd.help else cmd.help
+        for p in cmd.params:
+            if getattr(p, "help", None):  # a plain click Argument has no help attribute
+                p.help = escape(p.help)
+        if isinstance(cmd, TyperGroup):
+            todo.extend(cmd.commands.values())
+    return root
+
+
 def main(argv: list[str] | None = None) -> int:
     """The console entry point: :data:`app` with user errors (ValueError, OSError) as one line on stderr."""
     try:  # typer >= 0.20 carries its own copy of click: its exceptions are not the click package's
@@ -30,7 +52,7 @@ def main(argv: list[str] | None = None) -> int:
         from click import ClickException
 
     try:
-        rc = app(args=argv, standalone_mode=False)  # click returns a typer.Exit's code in this mode
+        rc = command().main(args=argv, standalone_mode=False)  # click returns a typer.Exit's code in this mode
     except typer.Exit as e:
         return e.exit_code
     except ClickException as e:  # usage errors: the usage line and the message, exit status 2
@@ -166,19 +188,96 @@ def score_nuscenes(
     print(f"wrote {out}")
 
 
+@app.command()
+def evaluate(
+    model: str = typer.Argument(
+        ...,
+        help="a model folder, a name under models_dir (sft, grpo/p3), a baseline (constant_velocity, ego_mlp, "
+        "gt), or models:/<name>@<alias> once the registry lands",
+    ),
+    benchmark: str = typer.Option(..., help="nuscenes or navsim"),
+    samples: Path = typer.Option(..., help="P3 samples Parquet (data/p3/<benchmark>/samples.parquet)"),
+    out: Path = typer.Option(..., help="folder for metrics.json and predictions.parquet"),
+    occupancy: Path | None = typer.Option(
+        None, help="nuScenes collision GT (default: occupancy.parquet next to --samples)"
+    ),
+    cases: Path | None = typer.Option(
+        None, help="NAVSIM metric cases folder (default: <data_dir>/<evaluate.navsim_cases>)"
+    ),
+    mode: str | None = typer.Option(None, help="prompt variant: fast or detailed (default: evaluate.mode)"),
+    backend: str | None = typer.Option(
+        None, help="hf (in process) or openai (a vLLM server; default: evaluate.generation)"
+    ),
+    split: str = typer.Option("test", help="which split of --samples answers (ego_mlp is fitted on its train split)"),
+    max_samples: int = typer.Option(0, help="the first N samples of the split (0: all)"),
+    max_new_tokens: int | None = typer.Option(
+        None, help="generation budget (default: evaluate.generation; 0: derived from the train answers of --samples)"
+    ),
+    root: Path | None = typer.Option(
+        None, help="where sample frame paths are relative to (default: the project root)"
+    ),
+    params: Path | None = typer.Option(None, help=PARAMS_HELP),
+) -> None:
+    """Answer and score one benchmark's samples with one model, by the evaluate stage's own scoring functions."""
+    import dataclasses
+    import json
+
+    from autodrive_p3.config import load_params
+    from autodrive_p3.evaluation.run import evaluate_model
+    from autodrive_p3.tracking import project_root
+
+    if backend not in (None, "hf", "openai"):
+        raise typer.BadParameter(f"--backend must be hf or openai, got {backend!r}")
+    if mode not in (None, "fast", "detailed"):
+        raise typer.BadParameter(f"--mode must be fast or detailed, got {mode!r}")
+    p = load_params(_params(params))
+    generation = p.evaluate.generation
+    if backend is not None:
+        generation = dataclasses.replace(generation, backend=backend)
+    if max_new_tokens is not None:
+        generation = dataclasses.replace(generation, max_new_tokens=max_new_tokens)
+    if mode is not None:
+        p = dataclasses.replace(p, evaluate=dataclasses.replace(p.evaluate, mode=mode))
+    metrics = evaluate_model(
+        model, benchmark, samples, out, p, occupancy, cases, split, max_samples, generation, root or project_root()
+    )
+    print(json.dumps(metrics, indent=2, sort_keys=True))
+    print(f"wrote {out / 'metrics.json'} and {out / 'predictions.parquet'}", file=sys.stderr)
+
+
+@app.command()
+def gallery(
+    predictions: Path = typer.Option(
+        ...,
+        help="a predictions file: the evaluate stage's or `evaluate`'s predictions Parquet, or JSONL / Parquet "
+        "with sample_id + text or planning",
+    ),
+    out: Path = typer.Option(..., help="folder for index.html and the copied frames"),
+    samples: list[Path] = typer.Option(
+        None,
+        help="samples Parquet of the records (repeatable; default: <data_dir>/p3/{nuscenes,navsim}/samples.parquet)",
+    ),
+    root: Path | None = typer.Option(
+        None, help="where sample frame paths are relative to (default: the project root)"
+    ),
+    params: Path | None = typer.Option(None, help="data_dir from here; " + PARAMS_HELP),
+) -> None:
+    """A static HTML page of a model's answers: one card per sample, sortable by error, filterable by command and
+    failure reason (no network: frames copied beside it, script inline)."""
+    from autodrive_p3.config import load_params
+    from autodrive_p3.evaluation.gallery import build_gallery
+    from autodrive_p3.tracking import project_root
+
+    data_dir = Path(load_params(_params(params)).common.data_dir)
+    files = samples or [data_dir / "p3" / s / "samples.parquet" for s in ("nuscenes", "navsim")]
+    print(build_gallery(predictions, files, out, root or project_root()))
+
+
 def _bar(desc: str, unit: str):
-    """A tqdm bar driven by the builders' ``progress(n, total)`` callback."""
-    from tqdm import tqdm
+    """A progress bar driven by the builders' ``progress(n, total)`` callback (quiet under CI / without a TTY)."""
+    from autodrive_p3.progress import counter
 
-    bar = tqdm(desc=desc, unit=unit)
-
-    def update(n: int, total: int) -> None:
-        if bar.total != total:
-            bar.total = total
-            bar.refresh()
-        bar.update(n)
-
-    return bar, update
+    return counter(desc, unit)
 
 
 def _fail(e: Exception) -> typer.Exit:
@@ -273,6 +372,11 @@ def show(
         help="dataset roots <world>/{nuscenes,navsim} for the calibration "
         "(default: <data_dir>/world; 'none' skips the trajectory projection)",
     ),  # fmt: skip
+    predictions: Path | None = typer.Option(
+        None,
+        help="a predictions file (the evaluate stage's, or JSONL: sample_id + text or planning): the model's "
+        "boxes, actions and plan beside the ground truth",
+    ),
     params: Path | None = typer.Option(None, help="data_dir and nuScenes version from here; " + PARAMS_HELP),
 ) -> None:
     """A PNG of one sample: frames, key-object boxes and labels, GT trajectory on the front image, and a BEV."""
@@ -282,7 +386,14 @@ def show(
     p = load_params(_params(params))
     data_dir = Path(p.common.data_dir)
     roots = None if str(world) == "none" else (world or data_dir / "world")
-    print(show_sample(sample_id, data_dir, roots, p.build_data.nuscenes_version, out))
+    record = None
+    if predictions is not None:
+        from autodrive_p3.evaluation.predictions import read_predictions
+
+        record = next((r for r in read_predictions(predictions) if r["sample_id"] == sample_id), None)
+        if record is None:
+            raise KeyError(f"{predictions}: no prediction for sample {sample_id!r}")
+    print(show_sample(sample_id, data_dir, roots, p.build_data.nuscenes_version, out, record))
 
 
 if __name__ == "__main__":

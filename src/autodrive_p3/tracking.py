@@ -37,6 +37,9 @@ from typing import Any, Protocol
 
 from autodrive_p3.config import TrackingConfig, flatten
 
+# MLflow 3's experiment type (its UI's "GenAI apps & agents" vs "Machine learning"); our runs are model training.
+EXPERIMENT_KIND, TRAINING_KIND = "mlflow.experimentKind", "custom_model_development"
+
 
 def project_root(start: str | Path | None = None) -> Path:
     """The repository being run: the nearest folder holding ``dvc.yaml`` from ``start`` (cwd) up, else ``start``."""
@@ -147,9 +150,13 @@ class MlflowTracker:
                 artifact_root = None
                 if self.uri.startswith("sqlite:///"):
                     artifact_root = Path(self.uri[len("sqlite:///") :]).parent.joinpath("artifacts").as_uri()
-                experiment_id = self.client.create_experiment(cfg.experiment, artifact_location=artifact_root)
+                experiment_id = self.client.create_experiment(
+                    cfg.experiment, artifact_location=artifact_root, tags={EXPERIMENT_KIND: TRAINING_KIND}
+                )
             else:
                 experiment_id = experiment.experiment_id
+                if EXPERIMENT_KIND not in experiment.tags:  # a store made before the tag; a user's choice is kept
+                    self.client.set_experiment_tag(experiment_id, EXPERIMENT_KIND, TRAINING_KIND)
         here = {"p3.host": socket.gethostname(), "p3.pid": str(os.getpid())}
         self.predecessors = self._interrupted(experiment_id, run_name, here["p3.host"])
         self.run = self.client.create_run(
@@ -305,7 +312,24 @@ def start_run(cfg: TrackingConfig, run_name: str, params: dict[str, Any], tags: 
     return tracker
 
 
-if __name__ == "__main__":  # `python -m autodrive_p3.tracking` prints the resolved store URI (used by make mlflow-ui)
+def ui_url(cfg: TrackingConfig, base: str = "http://127.0.0.1:5000") -> str:
+    """The MLflow UI's page of ``cfg.experiment`` on its runs table (the experiments list before the first run).
+
+    MLflow 3.18's UI chooses GenAI or Machine-learning views by a browser-wide workflow type (GenAI by default), not
+    by the experiment's type tag; ``workflowType=machine_learning`` in the URL selects the runs.
+    """
+    import mlflow
+
+    uri = resolve_uri(cfg.uri)
+    experiment = None
+    if not uri.startswith("sqlite:///") or Path(uri[len("sqlite:///") :]).exists():  # never create a store here
+        experiment = mlflow.MlflowClient(uri).get_experiment_by_name(cfg.experiment)
+    page = f"experiments/{experiment.experiment_id}" if experiment is not None else "experiments"
+    return f"{base}/#/{page}?workflowType=machine_learning"
+
+
+if __name__ == "__main__":  # `python -m autodrive_p3.tracking [--ui-url]`: the resolved store URI, or the UI page
     from autodrive_p3.config import load_params
 
-    print(resolve_uri(load_params().tracking.uri))
+    tracking = load_params().tracking
+    print(ui_url(tracking) if sys.argv[1:] == ["--ui-url"] else resolve_uri(tracking.uri))

@@ -52,3 +52,10 @@ def test_usage_errors_print_usage_not_a_traceback(capsys, argv, message):
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert message in err and "Usage:" in err and "Traceback" not in err
+
+
+def test_help_prints_brackets_as_written(capsys):
+    """Rich read ``[[x, y, h] x 8]`` as a style tag and printed ``[ x 8]``; every help text is escaped."""
+    assert main(["score", "navsim", "--help"]) == 0
+    out = " ".join(capsys.readouterr().out.replace("│", " ").split())
+    assert '"poses": [[x, y, h] x 8]' in out
