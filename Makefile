@@ -20,7 +20,7 @@ export PREFECT_HOME ?= $(CURDIR)/.prefect
 # dvc.yaml stage commands say `python -m stages.<name>`: that must be the venv's python.
 export PATH := $(CURDIR)/$(BIN):$(PATH)
 
-.PHONY: setup repro test test-all test-gpu quality format bench mutate mlflow-ui prefect-ui clean
+.PHONY: setup repro reproduce test test-all test-gpu quality format bench mutate mlflow-ui prefect-ui clean
 
 setup: $(STAMP)
 
@@ -36,6 +36,11 @@ repro: setup
 
 test: setup
 	$(BIN)/python -m pytest -q
+
+# The multi-seed demo study (docs/demo.md): `make reproduce`, or e.g. `make reproduce SEEDS=0 ARGS="--variants no_kl"`.
+SEEDS ?= 0 1 2
+reproduce: setup
+	$(BIN)/python -m flows.reproduce --seeds $(SEEDS) $(ARGS)
 
 test-all: setup
 	$(BIN)/python -m pytest -q -m "not gpu"
