@@ -117,6 +117,7 @@ stages:
       - src/autodrive_p3/data/store.py
       - src/autodrive_p3/frames.py
       - src/autodrive_p3/policy/model.py
+      - src/autodrive_p3/policy/trained_mode.py
       - src/autodrive_p3/tracking.py
       - src/autodrive_p3/types.py
       - ${common.models_dir}/base
@@ -167,10 +168,16 @@ stages:
       - ${common.data_dir}/p3/nuscenes/samples.parquet
       - ${common.data_dir}/p3/nuscenes/occupancy.parquet
       - ${common.data_dir}/p3/navsim/samples.parquet
+      - ${common.data_dir}/p3/nuscenes/cot.parquet  # detailed-mode budgets (evaluate.modes)
+      - ${common.data_dir}/p3/navsim/cot.parquet
       - ${common.data_dir}/${evaluate.navsim_cases}
     params:
       - common.seed
+      - sft.mode  # the chain's mode when no scored folder records one
       - evaluate
+    outs:
+      - ${common.reports_dir}/evaluate/runtime.md:
+          cache: false
     metrics:  # per-model folders reports/evaluate/<model>/<benchmark>/ are rewritten on every run
       - ${common.reports_dir}/evaluate/metrics.json:
           cache: false
@@ -237,8 +244,11 @@ stages:
       - ${common.models_dir}/sft
       - ${common.data_dir}/p3/nuscenes/samples.parquet
       - ${common.data_dir}/p3/nuscenes/cot.parquet
+      - ${common.data_dir}/p3/navsim/samples.parquet  # grpo.sources may add NAVSIM
+      - ${common.data_dir}/p3/navsim/cot.parquet
     params:
       - common.seed
+      - sft.mode  # grpo.mode auto on a folder without p3_mode.json
       - rewards
       - evaluate.navsim_cases
       - grpo

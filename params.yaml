@@ -119,7 +119,8 @@ model:
 
 sft:
   sources: [nuscenes, navsim]  # train one model on both benchmarks' train splits (paper: one model per benchmark)
-  mode: fast              # fast: train on labels (samples.parquet); detailed: on the P3-CoT (cot.parquet)
+  mode: fast              # the chain's thinking mode (recorded in models/sft/p3_mode.json; grpo and evaluate follow
+                          #   it): fast = labels only (samples.parquet); detailed = the P3-CoT (cot.parquet)
   max_train_samples: 0    # per source; 0 = the whole train split
   register: true          # register the final folder as a version of tracking.registered_model
   text_warmup:            # text-only LM steps on the train prompts (video left out) + answers before SFT, so the
@@ -151,7 +152,8 @@ sft:
 evaluate:
   models: [base, sft, grpo/p3, constant_velocity, ego_mlp, gt]  # folders under models_dir (grpo/<grpo.variant>), or the baselines
   benchmarks: [nuscenes, navsim]
-  mode: fast              # prompt variant given to the models (the SFT mode)
+  modes: [fast, detailed] # each model folder is scored in those of these modes it was trained for (p3_mode.json);
+                          #   the untrained base in its neighbours' modes; reports/evaluate/runtime.md per mode
   max_samples: 0          # per benchmark; 0 = the whole test split
   navsim_cases: world/navsim/metric_cases  # p3-metric-case/1 JSONL folder, relative to common.data_dir (or absolute)
   generation:
@@ -190,7 +192,7 @@ cot:                   # P3-CoT synthesis (stages/cot.py, src/autodrive_p3/data/
 
 grpo:
   sources: [nuscenes]     # benchmarks in the RL set (paper: one model per benchmark; NAVSIM adds the PDMS term)
-  mode: fast              # prompt mode: fast reads samples.parquet, detailed the verified P3-CoT (cot.parquet)
+  mode: auto              # auto: the SFT model's mode (models/sft/p3_mode.json); fast / detailed must match it
   max_train_samples: 4    # per source; 0 = the whole train split
   eval_samples: 2         # per source, held-out prompts whose reward is measured before and after GRPO; 0 = skip
   eval_split: test        # held-out prompts from this split (demo profile: val, so that no choice looks at test)

@@ -7,10 +7,18 @@ collision in ST-P3 and UniAD conventions, NAVSIM PDMS v1 and EPDMS v2 (human fil
 prediction scores, unparsable rate (unparsable answers are planned by the constant-velocity fallback), latency.
 A GRPO variant's model (``grpo/<variant>``) answers the prompts it was trained on: no history for no_history, the
 last frame as one image for image_only.
+Thinking modes (``evaluate.modes``): a model folder is scored in each listed mode it was trained for (its
+``p3_mode.json``, ``policy.trained_mode``; none of them: refused, naming the keys); a folder without a record
+(the untrained base model) in the modes of the trained folders beside it (none: ``sft.mode``); a baseline once.
+A model's first mode is reported as ``<model>``, each further one as ``<model>@<mode>`` (MLflow:
+``<model>:<mode>``); ``reports/evaluate/runtime.md`` is the runtime table (per model and mode: L2 / collision or
+PDMS, Hz, latency mean / p90, generated tokens).
 
 Reads:  ${common.models_dir}/<model>, ${common.data_dir}/p3/<benchmark>/samples.parquet (test, train for ego_mlp),
-        ${common.data_dir}/p3/nuscenes/occupancy.parquet, NAVSIM metric cases (evaluate.navsim_cases)
-Writes: reports/evaluate/<model>/<benchmark>/{metrics.json,predictions.parquet}, reports/evaluate/metrics.json
+        ${common.data_dir}/p3/nuscenes/occupancy.parquet, NAVSIM metric cases (evaluate.navsim_cases),
+        ${common.data_dir}/p3/<benchmark>/cot.parquet (train: the detailed-mode token budget)
+Writes: reports/evaluate/<model>[@<mode>]/<benchmark>/{metrics.json,predictions.parquet},
+        reports/evaluate/metrics.json, reports/evaluate/runtime.md
 Run:    python -m stages.evaluate
 """
 
@@ -27,6 +35,7 @@ from autodrive_p3.config import Params, flatten, load_params, to_dict
 from autodrive_p3.data.sources import read_split
 from autodrive_p3.data.store import write_table
 from autodrive_p3.evaluation.baselines import BASELINES, BaselinePolicy, EgoMLP
+from autodrive_p3.evaluation.runtime import runtime_markdown
 from autodrive_p3.evaluation.scoring import (
     navsim_metrics,
     nuscenes_metrics,
@@ -36,10 +45,11 @@ from autodrive_p3.evaluation.scoring import (
 )
 from autodrive_p3.policy.budget import resolve_budget
 from autodrive_p3.policy.generate import make_backend
+from autodrive_p3.policy.trained_mode import read_trained_mode, scored_modes
 from autodrive_p3.tracking import start_run, write_metrics
 
 
-def make_policy(name: str, params: Params):
+def make_policy(name: str, params: Params, mode: str | None = None):
     cfg, common = params.evaluate, params.common
     if name == "ego_mlp":
         mlps = {}
@@ -50,7 +60,20 @@ def make_policy(name: str, params: Params):
     if name in BASELINES:
         return BaselinePolicy(name)
     folder = Path(common.models_dir) / name
-    return make_backend(generation_config(params, folder), folder, image_only=not prompt_inputs(name, params)[1])
+    gen = generation_config(params, folder, mode)
+    return make_backend(gen, folder, image_only=not prompt_inputs(name, params)[1])
+
+
+def model_modes(params: Params) -> dict[str, list[str]]:
+    """The modes each of ``evaluate.models`` is scored in (module doc); every folder is checked before any runs."""
+    cfg, models = params.evaluate, Path(params.common.models_dir)
+    folders = [n for n in cfg.models if n not in BASELINES]
+    records = [read_trained_mode(models / n) for n in folders]
+    chain = [m for m in cfg.modes if any(r is not None and m in r.modes for r in records)]
+    if not chain:  # no trained folder to follow: the chain's own setting
+        chain = [params.sft.mode] if params.sft.mode in cfg.modes else list(cfg.modes)
+    out = {n: scored_modes(models / n, cfg.modes, "evaluate.modes", chain) for n in folders}
+    return {n: out.get(n) or chain[:1] for n in cfg.models}  # a baseline once: its answers ignore the mode
 
 
 def prompt_inputs(name: str, params: Params) -> tuple[bool, bool]:
@@ -65,16 +88,18 @@ def prompt_inputs(name: str, params: Params) -> tuple[bool, bool]:
     return True, True
 
 
-def generation_config(params: Params, folder: Path):
-    """``evaluate.generation`` with ``max_new_tokens: 0`` resolved from the train answers in ``folder``'s tokenizer."""
+def generation_config(params: Params, folder: Path, mode: str | None = None):
+    """``evaluate.generation`` with ``max_new_tokens: 0`` resolved from the train answers of ``mode`` (default: the
+    first of ``evaluate.modes``) in ``folder``'s tokenizer."""
     cfg, common = params.evaluate, params.common
+    mode = mode or cfg.modes[0]
     if cfg.generation.max_new_tokens > 0:
         return cfg.generation
     from transformers import AutoTokenizer
 
     tokenizer = AutoTokenizer.from_pretrained(folder)
-    train = [s for b in cfg.benchmarks for s in read_split(common.data_dir, b, "train", cfg.mode)]
-    budget = resolve_budget(0, tokenizer, train, cfg.mode)
+    train = [s for b in cfg.benchmarks for s in read_split(common.data_dir, b, "train", mode)]
+    budget = resolve_budget(0, tokenizer, train, mode)
     return dataclasses.replace(cfg.generation, max_new_tokens=budget)
 
 
@@ -91,19 +116,26 @@ def main(params: Params) -> dict[str, float]:
     for b, samples in tests.items():
         if not samples:
             raise ValueError(f"{data}/p3/{b}/samples.parquet: no test samples")
+    modes = model_modes(params)  # a mismatched mode is refused here, before any model loads
     results: dict[str, dict[str, dict]] = {}
+    runtime: list[dict] = []
     logged = {"evaluate": to_dict(cfg), "common": to_dict(common)}
     with start_run(params.tracking, "evaluate", logged) as tracker:
-        for name in cfg.models:
+        for name, mode, entry in [
+            (n, m, n if k == 0 else f"{n}@{m}") for n in cfg.models for k, m in enumerate(modes[n])
+        ]:
             t0 = time.perf_counter()
-            policy = make_policy(name, params)
-            results[name] = {}
-            if hasattr(policy, "cfg"):  # a model: the generation budget it ran with
-                results[name]["max_new_tokens"] = policy.cfg.max_new_tokens
+            if entry == name:
+                policy = make_policy(name, params, mode)
+            results[entry] = {}
+            if hasattr(policy, "cfg"):  # a model: the generation budget of this mode
+                policy.cfg = generation_config(params, Path(common.models_dir) / name, mode)
+                results[entry]["max_new_tokens"] = policy.cfg.max_new_tokens
+                runtime.append({"model": name, "mode": mode})
             history, _ = prompt_inputs(name, params)
             for bench, samples in tests.items():
                 shown = samples if history else [dataclasses.replace(s, history=()) for s in samples]
-                generations = policy.generate(shown, cfg.mode)
+                generations = policy.generate(shown, mode)
                 rows = score_answers(samples, generations, policy.perceives)
                 metrics = summary(rows)
                 if bench == "nuscenes":
@@ -113,15 +145,20 @@ def main(params: Params) -> dict[str, float]:
                     metrics.update(bench_metrics)
                     for r, p in zip(rows, per_sample, strict=True):
                         r.update(p)
-                folder = out_root / name / bench
+                folder = out_root / entry / bench
                 folder.mkdir(parents=True, exist_ok=True)
                 write_metrics(folder / "metrics.json", _json_safe(metrics))
                 write_table(pa.Table.from_pylist(rows), folder / "predictions.parquet")
-                tracker.log_metrics({f"{name}/{bench}/{k}": v for k, v in metrics.items() if not math.isnan(v)})
-                results[name][bench] = _json_safe(metrics)
-            results[name]["seconds"] = time.perf_counter() - t0
+                logged_as = entry.replace("@", ":")  # MLflow metric names allow no "@"
+                tracker.log_metrics({f"{logged_as}/{bench}/{k}": v for k, v in metrics.items() if not math.isnan(v)})
+                results[entry][bench] = _json_safe(metrics)
+                if hasattr(policy, "cfg"):
+                    runtime[-1][bench] = results[entry][bench]
+            results[entry]["seconds"] = time.perf_counter() - t0
         write_metrics(out_root / "metrics.json", results)
+        (out_root / "runtime.md").write_text(runtime_markdown(runtime, cfg.benchmarks, cfg.generation.backend))
         tracker.log_artifact(out_root / "metrics.json")
+        tracker.log_artifact(out_root / "runtime.md")
     return flatten(results)
 
 

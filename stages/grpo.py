@@ -9,9 +9,10 @@ collapse (KL or reward, ``grpo.collapse_*``) is flagged and logged, never fatal.
 Checkpoints every ``save_steps`` go to ``models/grpo-checkpoints/<variant>`` (kept by DVC, logged to MLflow); a
 rerun resumes from the last one.
 
-Reads:  ${common.models_dir}/sft, ${common.data_dir}/p3/<source>/samples.parquet (cot.parquet in detailed mode),
+Reads:  ${common.models_dir}/sft (its p3_mode.json: grpo.mode auto follows it, a contradicting grpo.mode is refused),
+        ${common.data_dir}/p3/<source>/samples.parquet (cot.parquet in detailed mode),
         ${common.data_dir}/${evaluate.navsim_cases}/*.jsonl (NAVSIM only: the PDMS term)
-Writes: ${common.models_dir}/grpo/<variant>/, ${common.models_dir}/grpo-checkpoints/<variant>/,
+Writes: ${common.models_dir}/grpo/<variant>/ (p3_mode.json), ${common.models_dir}/grpo-checkpoints/<variant>/,
         reports/grpo/<variant>/{metrics.json,curve.csv}; MLflow run grpo-<variant> (curves, checkpoints, model)
 Run:    python -m stages.grpo [variant]          (default: grpo.variant; CPU, HF rollouts)
         dvc repro grpo                           (the default variant)
@@ -23,6 +24,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import dataclasses
 import json
 import os
 import sys
@@ -32,6 +34,7 @@ from pathlib import Path
 from datasets import Dataset
 
 from autodrive_p3.config import Params, load_params, to_dict
+from autodrive_p3.policy.trained_mode import resolve_mode
 from autodrive_p3.tracking import NullTracker, start_run, write_metrics
 from autodrive_p3.training.grpo import (
     CollapseDetector,
@@ -93,6 +96,10 @@ def main(params: Params, variant: str | None = None) -> dict[str, float]:
     t0 = time.perf_counter()
     models, report = Path(common.models_dir), Path(common.reports_dir) / "grpo" / variant
     sft, out, ckpt = models / "sft", models / "grpo" / variant, models / "grpo-checkpoints" / variant
+    # One mode per chain: grpo.mode auto follows the SFT model's recorded mode; a contradicting one is refused.
+    mode = resolve_mode(sft, cfg.mode, "grpo.mode", default=params.sft.mode)
+    cfg = dataclasses.replace(cfg, mode=mode)
+    params = dataclasses.replace(params, grpo=cfg)
     train_samples = _samples(params, "train", cfg.max_train_samples)
     held_samples = _samples(params, cfg.eval_split, cfg.eval_samples) if cfg.eval_samples else []
     train = grpo_rows(train_samples, cfg.mode, v["history"], v["video"])
@@ -174,7 +181,7 @@ def main(params: Params, variant: str | None = None) -> dict[str, float]:
             **after,
             "seconds": time.perf_counter() - t0,
         }
-        publish_model(trainer, trainer.processing_class, out)
+        publish_model(trainer, trainer.processing_class, out, modes=[mode], mode_key="grpo.mode")
         if main_process:
             report.mkdir(parents=True, exist_ok=True)
             keys = sorted({k for r in rows for k in r} - {"step"})

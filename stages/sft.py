@@ -7,7 +7,8 @@ rerun with the same inputs resume from the last one. MLflow: the resolved config
 curves, the final folder as the run's ``model`` artifact and (``sft.register``) a registered model version.
 
 Reads:  ${common.models_dir}/base, ${common.data_dir}/p3/<source>/samples.parquet (cot.parquet in detailed mode)
-Writes: ${common.models_dir}/sft/, ${common.models_dir}/sft-checkpoints/, reports/sft/{metrics.json,curve.csv}
+Writes: ${common.models_dir}/sft/ (p3_mode.json: sft.mode), ${common.models_dir}/sft-checkpoints/,
+        reports/sft/{metrics.json,curve.csv}
 Run:    python -m stages.sft                     (CPU, one process)
         accelerate launch --config_file infra/accelerate/zero2.yaml -m stages.sft   (paper scale, 8 GPUs)
 """
@@ -91,7 +92,7 @@ def main(params: Params) -> dict[str, float]:
             model, processor, samples, cfg.trainer, ckpt, cfg.mode, common.seed, callbacks=[callback]
         )
         train_or_restore(trainer, resume)  # resumed at max_steps: nothing more is trained
-        publish_model(trainer, processor, out)
+        publish_model(trainer, processor, out, modes=[cfg.mode], mode_key="sft.mode")
         # The whole curve: the trainer state restored from the checkpoint holds the steps before the resume.
         history = [h for h in log_history(trainer) if "loss" in h]
         losses = [h["loss"] for h in history]

@@ -333,7 +333,7 @@ class GRPOConfig:
     """
 
     sources: tuple[str, ...]  # benchmarks in the RL set (the SFT model's prompts), trained as one dataset
-    mode: Literal["fast", "detailed"]  # prompt mode; detailed reads cot.parquet, fast samples.parquet
+    mode: Literal["auto", "fast", "detailed"]  # auto: the SFT model's mode; detailed reads cot.parquet, fast samples
     max_train_samples: int  # per source; 0 = the whole train split
     eval_samples: int  # per source, held-out prompts scored before and after (and every eval_steps); 0 = skip
     eval_split: Literal["val", "test"]  # where the held-out prompts come from (demo: val, so no choice sees test)
@@ -467,7 +467,8 @@ class EvaluateConfig:
 
     models: tuple[str, ...]  # model folders under models_dir, or baselines: constant_velocity, ego_mlp, gt
     benchmarks: tuple[str, ...]
-    mode: Literal["fast", "detailed"]  # which prompt variant the models get
+    # thinking modes to score: each model folder in those it was trained for (stages/evaluate.py)
+    modes: tuple[Literal["fast", "detailed"], ...]
     max_samples: int  # per benchmark; 0 = the whole test split
     navsim_cases: str  # p3-metric-case/1 JSONL folder under common.data_dir (or absolute); token = metric_ref
     generation: GenerationConfig
@@ -480,6 +481,10 @@ class EvaluateConfig:
             raise ValueError(f"benchmarks must be a subset of [nuscenes, navsim], got {list(self.benchmarks)}")
         if self.max_samples < 0:
             raise ValueError("max_samples must be >= 0")
+        if not self.modes or len(set(self.modes)) != len(self.modes):
+            raise ValueError(
+                f"modes must be a non-empty list of fast / detailed without repeats, got {list(self.modes)}"
+            )
 
 
 @dataclass(frozen=True)

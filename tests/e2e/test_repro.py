@@ -80,6 +80,10 @@ def test_dvc_repro_runs_every_stage(repro):
     # the GT trajectory is the sanity upper bound of the open-loop metric
     assert metrics["gt"]["nuscenes"]["stp3/l2_avg"] < 0.01
     assert (repo / "reports/dataset_report/dataset_report.md").exists()
+    # one mode per chain: the fast chain is scored once per model, in fast mode, and so is the untrained base
+    assert not [k for k in metrics if "@" in k]
+    runtime = (repo / "reports/evaluate/runtime.md").read_text()
+    assert "| sft | fast |" in runtime and "| grpo/p3 | fast |" in runtime and "| base | fast |" in runtime
 
 
 @pytest.mark.e2e

@@ -9,6 +9,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from autodrive_p3.config import load_params
+from autodrive_p3.policy.trained_mode import ModeMismatchError
 from stages import base_model, evaluate
 from tests.conftest import REPO_ROOT
 from tests.factories import tmp_params, write_eval_fixture, write_fixture
@@ -75,3 +76,39 @@ def test_grpo_variants_are_scored_on_the_prompts_they_were_trained_on():
     assert evaluate.prompt_inputs("grpo/p3", params) == (True, True)
     assert evaluate.prompt_inputs("grpo/no_history", params) == (False, True)
     assert evaluate.prompt_inputs("grpo/image_only", params) == (True, False)
+
+
+def test_models_are_scored_in_the_modes_they_were_trained_for(tmp_path, monkeypatch):
+    from autodrive_p3.policy.trained_mode import write_trained_mode
+
+    params = tmp_params(tmp_path, monkeypatch)
+    ev = dataclasses.replace(
+        params.evaluate,
+        models=("base", "constant_velocity"),
+        benchmarks=("nuscenes",),
+        generation=dataclasses.replace(params.evaluate.generation, max_new_tokens=4),
+    )
+    params = dataclasses.replace(params, evaluate=ev)
+    write_fixture(tmp_path, n_train=3, n_test=2)
+    write_eval_fixture(tmp_path)
+    base_model.main(params)
+    write_trained_mode(tmp_path / "models/base", ["fast", "detailed"], "test")  # as if trained in both
+    assert evaluate.model_modes(params) == {"base": ["fast", "detailed"], "constant_velocity": ["fast"]}
+    evaluate.main(params)
+    report = json.loads((tmp_path / "reports/evaluate/metrics.json").read_text())
+    assert set(report) == {"base", "base@detailed", "constant_velocity"}
+    for entry in ("base", "base@detailed"):
+        assert {"latency_mean_s", "latency_p90_s", "hz", "new_tokens_mean", "stp3/l2_avg"} <= set(
+            report[entry]["nuscenes"]
+        )
+    assert (tmp_path / "reports/evaluate/base@detailed/nuscenes/predictions.parquet").is_file()
+    table = (tmp_path / "reports/evaluate/runtime.md").read_text()
+    rows = [line for line in table.splitlines() if line.startswith("| base |")]
+    assert [r.split(" | ")[1] for r in rows] == ["fast", "detailed"]
+    hz = report["base@detailed"]["nuscenes"]["hz"]
+    assert f"| {hz:.2f} |" in rows[1]  # generated from the stage's own metrics
+    # a fast prompt to a model trained only in detailed mode is refused, naming the keys, before anything runs
+    write_trained_mode(tmp_path / "models/base", ["detailed"], "sft.mode")
+    fast_only = dataclasses.replace(params, evaluate=dataclasses.replace(ev, modes=("fast",)))
+    with pytest.raises(ModeMismatchError, match=r"evaluate.modes is \['fast'\].*detailed mode \(sft.mode"):
+        evaluate.main(fast_only)

@@ -11,6 +11,7 @@ import pytest
 from autodrive_p3.config import load_params
 from autodrive_p3.data.store import write_samples
 from autodrive_p3.policy.tiny import save_tiny
+from autodrive_p3.policy.trained_mode import ModeMismatchError, read_trained_mode, write_trained_mode
 from tests.factories import make_samples
 
 # one prompt x 4 completions per step: with 6 prompts an epoch outlasts max_steps (a resume at the end overran)
@@ -40,6 +41,8 @@ def test_grpo_stage_trains_writes_and_resumes(workdir):
     assert "before/reward" in m and "after/planning" in m  # held-out reward before and after
     assert (root / "models/grpo/p3/model.safetensors").is_file()
     assert not list((root / "models/grpo/p3").glob("*.bin"))  # no pickles in a model folder
+    # grpo.mode auto on an SFT folder without a record: sft.mode; recorded for evaluate
+    assert read_trained_mode(root / "models/grpo/p3").modes == ("fast",)
     report = root / "reports/grpo/p3"
     assert json.loads((report / "metrics.json").read_text())["steps"] == 2
     rows = list(csv.DictReader((report / "curve.csv").open()))
@@ -89,3 +92,14 @@ def test_a_bad_setting_fails_before_the_checkpoints_are_touched(workdir, bad, ke
     with pytest.raises(SettingsError, match=rf"params.yaml: grpo.trainer.{key}"):
         main(broken)
     assert ckpt.is_dir()
+
+
+def test_detailed_grpo_from_a_fast_sft_model_is_refused(workdir):
+    from stages.grpo import main
+
+    root, params = workdir
+    write_trained_mode(root / "models/sft", ["fast"], "sft.mode")
+    detailed = dataclasses.replace(params, grpo=dataclasses.replace(params.grpo, mode="detailed"))
+    with pytest.raises(ModeMismatchError, match=r"grpo.mode is 'detailed'.*fast mode \(sft.mode"):
+        main(detailed)
+    assert not (root / "models/grpo-checkpoints/p3").exists()  # refused before anything is trained

@@ -8,6 +8,7 @@ import json
 import mlflow
 
 from autodrive_p3.policy.model import load_policy
+from autodrive_p3.policy.trained_mode import read_trained_mode
 from stages import base_model, sft
 from tests.factories import tmp_params, write_fixture
 
@@ -25,6 +26,7 @@ def test_sft_stage(tmp_path, monkeypatch):
     assert json.loads((tmp_path / "reports" / "sft" / "metrics.json").read_text()) == metrics
     assert (tmp_path / "reports" / "sft" / "curve.csv").read_text().count("\n") == 1 + 3
     load_policy(tmp_path / "models" / "sft")
+    assert read_trained_mode(tmp_path / "models" / "sft").modes == ("fast",)  # grpo / evaluate check it
 
     client = mlflow.MlflowClient(f"sqlite:///{tmp_path}/mlflow.db")
     run = client.search_runs(

@@ -489,6 +489,7 @@ def build_grpo_trainer(
     """
     from autodrive_p3.policy.budget import sample_budget
     from autodrive_p3.policy.model import load_policy
+    from autodrive_p3.policy.trained_mode import resolve_mode
     from autodrive_p3.types import Sample
 
     if reward_funcs is None:
@@ -501,7 +502,8 @@ def build_grpo_trainer(
     if params.grpo.resolve(variant)["trainer"].get("max_completion_length") == 0:
         if budget_samples is None:
             budget_samples = [Sample.from_row(r) for r in train_dataset]
-        budget = sample_budget(processor.tokenizer, budget_samples, params.grpo.mode)
+        mode = resolve_mode(model_dir, params.grpo.mode, "grpo.mode", default=params.sft.mode)  # auto: the folder's
+        budget = sample_budget(processor.tokenizer, budget_samples, mode)
     args = grpo_args(params, variant, output_dir, weights, budget)
     processor.tokenizer.padding_side = "left"
     return VideoGRPOTrainer(

@@ -10,14 +10,21 @@ folder in with one rename, so ``out_dir`` appears whole or not at all.
 from __future__ import annotations
 
 import shutil
+from collections.abc import Sequence
 from pathlib import Path
+
+from autodrive_p3.policy.trained_mode import write_trained_mode
 
 # What a policy folder may hold: weights (safetensors only) and text configs (JSON, the chat template, BPE merges).
 ALLOWED_SUFFIXES = (".safetensors", ".json", ".jinja", ".txt")
 
 
-def publish_model(trainer, processor, out_dir: str | Path) -> Path:
-    """Save ``trainer.model`` + ``processor`` as the policy folder ``out_dir``; returns ``out_dir``."""
+def publish_model(trainer, processor, out_dir: str | Path, modes: Sequence[str] = (), mode_key: str = "") -> Path:
+    """Save ``trainer.model`` + ``processor`` as the policy folder ``out_dir``; returns ``out_dir``.
+
+    ``modes`` (chosen by params key ``mode_key``): the thinking modes it was trained in, recorded in the folder
+    (``policy.trained_mode``) so that the stages reading it can refuse a mismatched mode.
+    """
     out = Path(out_dir)
     tmp = out.with_name(f".{out.name}.tmp")
     main = trainer.is_world_process_zero()
@@ -33,6 +40,8 @@ def publish_model(trainer, processor, out_dir: str | Path) -> Path:
                 shutil.rmtree(f)
             elif not f.name.endswith(ALLOWED_SUFFIXES):
                 f.unlink()  # training_args.bin and any other pickle
+        if modes:
+            write_trained_mode(tmp, modes, mode_key)
         shutil.rmtree(out, ignore_errors=True)
         out.parent.mkdir(parents=True, exist_ok=True)
         tmp.rename(out)
