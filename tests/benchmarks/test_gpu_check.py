@@ -55,3 +55,23 @@ def test_gpu_check_refuses_to_run_without_cuda_unless_smoke(tmp_path):
     env = {**os.environ, "CUDA_VISIBLE_DEVICES": ""}
     run = subprocess.run([sys.executable, str(SCRIPT)], env=env, capture_output=True, text=True, timeout=120)
     assert run.returncode == 2 and "no CUDA device" in run.stderr
+
+
+def test_gpu_check_runs_with_torch_and_transformers_only(tmp_path):
+    # The GPU machine may have neither TRL nor the pipeline's own stack: with them hidden (None in sys.modules makes
+    # both `import` and importlib.util.find_spec see them absent) generation runs and training says skipped.
+    hidden = ["trl", "datasets", "accelerate", "scipy", "pyarrow", "pandas", "mlflow", "prefect", "dvc", "deepspeed"]
+    code = (
+        f"import runpy, sys\nfor m in {hidden!r}:\n    sys.modules[m] = None\n"
+        f"sys.argv = ['gpu_check.py', '--cpu-smoke', '--repeats', '1', '--json', {str(tmp_path / 'rows.json')!r}]\n"
+        f"runpy.run_path({str(SCRIPT)!r}, run_name='__main__')\n"
+    )
+    env = {**os.environ, "CUDA_VISIBLE_DEVICES": "", "OMP_NUM_THREADS": "1"}
+    run = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    rows = json.loads((tmp_path / "rows.json").read_text())["rows"]
+    assert [r["status"] for r in rows if r["part"] == "generate"] == ["ok"] * 4
+    assert {r["part"]: r["status"] for r in rows if r["part"].endswith("-tiny")} == {
+        "sft-tiny": "skipped",
+        "grpo-tiny": "skipped",
+    }
