@@ -36,6 +36,7 @@ stages:
         - ${common.data_dir}/p3/nuscenes/cot.parquet
       params:
         - common.seed
+        - sft.mode  # grpo.mode auto on a folder without p3_mode.json
         - rewards
         - evaluate.navsim_cases
         - grpo
