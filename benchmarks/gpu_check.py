@@ -205,6 +205,8 @@ def generation_rows(device: str, smoke: bool, root: Path, deadline: float, repea
             backend = HFBackend(model, processor, dataclasses.replace(cfg, max_new_tokens=n), root)
             times, tokens = [], 0
             for _ in range(repeats):
+                if times and time.perf_counter() > deadline:  # one call measured: enough when time runs out
+                    break
                 if device == "cuda":
                     torch.cuda.synchronize()
                 t1 = time.perf_counter()
@@ -214,7 +216,7 @@ def generation_rows(device: str, smoke: bool, root: Path, deadline: float, repea
                 times.append(time.perf_counter() - t1)
                 tokens = sum(g.new_tokens for g in out)
             s = sum(times) / len(times)
-            rows.append(Row("generate", mode, batch, tokens, s, batch / s, tokens / s, note=f"{repeats} call(s)"))
+            rows.append(Row("generate", mode, batch, tokens, s, batch / s, tokens / s, note=f"{len(times)} call(s)"))
     del model
     if device == "cuda":
         torch.cuda.empty_cache()
@@ -366,7 +368,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cpu-smoke", action="store_true", help="toy sizes on CPU: the same code path in seconds")
     ap.add_argument("--repeats", type=int, default=2, help="timed generate calls per mode and batch size")
     ap.add_argument("--train-steps", type=int, default=3, help="SFT and GRPO optimiser steps of the tiny model")
-    ap.add_argument("--budget-s", type=float, default=420.0, help="generation rows after this are skipped")
+    ap.add_argument("--budget-s", type=float, default=330.0, help="rows not started by then are skipped (s)")
     ap.add_argument("--json", type=Path, default=None, help="also write the rows here")
     ap.add_argument("--derive-budgets", type=Path, default=None, metavar="DATA_DIR", help="print BUDGET's derivation")
     a = ap.parse_args(argv)
@@ -397,6 +399,8 @@ def main(argv: list[str] | None = None) -> int:
         for fn, part in ((sft_rows, "sft-tiny"), (grpo_rows_timed, "grpo-tiny")):
             if not trl:
                 rows.append(Row(part, status="skipped", note="trl not importable (carry its wheel: gpu_check.sh)"))
+            elif time.perf_counter() > start + a.budget_s:
+                rows.append(Row(part, status="skipped", note="time budget spent"))
             else:
                 rows += run_part(fn, part, device, a.cpu_smoke, root / part, a.train_steps)
     header = (
