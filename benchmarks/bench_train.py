@@ -102,9 +102,10 @@ def bench_grpo(params: Params, steps: int, prompts: int) -> dict[str, float]:
     from autodrive_p3.training.grpo import build_grpo_trainer, grpo_rows, params_rewards
 
     cfg = params.grpo
+    mode = params.sft.mode if cfg.mode == "auto" else cfg.mode  # auto: the SFT model's mode
     group = cfg.trainer["num_generations"]
-    samples = [s for src in cfg.sources for s in read_split(params.common.data_dir, src, "train", cfg.mode)]
-    rows = grpo_rows(samples[: prompts * (steps + 1)], cfg.mode)
+    samples = [s for src in cfg.sources for s in read_split(params.common.data_dir, src, "train", mode)]
+    rows = grpo_rows(samples[: prompts * (steps + 1)], mode)
     clock = {"reward": 0.0, "generate": 0.0}
     funcs, weights = params_rewards(params)
     trainer_cfg = {

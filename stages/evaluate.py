@@ -7,11 +7,19 @@ collision in ST-P3 and UniAD conventions, NAVSIM PDMS v1 and EPDMS v2 (human fil
 prediction scores, unparsable rate (unparsable answers are planned by the constant-velocity fallback), latency.
 A GRPO variant's model (``grpo/<variant>``) answers the prompts it was trained on: no history for no_history, the
 last frame as one image for image_only.
+Thinking modes (``evaluate.modes``): a model folder is scored in each listed mode it was trained for (its
+``p3_mode.json``, ``policy.trained_mode``; none of them: refused, naming the keys); a folder without a record
+(the untrained base model) in the modes of the trained folders beside it (none: ``sft.mode``); a baseline once.
+A model's first mode is reported as ``<model>``, each further one as ``<model>@<mode>`` (MLflow:
+``<model>:<mode>``); ``reports/evaluate/runtime.md`` is the runtime table (per model and mode: L2 / collision or
+PDMS, Hz, latency mean / p90, generated tokens).
 
 Reads:  ${common.models_dir}/<model>, ${common.data_dir}/p3/<benchmark>/samples.parquet (test, train for ego_mlp),
-        ${common.data_dir}/p3/nuscenes/occupancy.parquet, NAVSIM metric cases (evaluate.navsim_cases)
-Writes: reports/evaluate/<model>/<benchmark>/metrics.json, reports/evaluate/metrics.json, and the answers and
-        per-sample scores reports/evaluate/predictions/<model>/<benchmark>.parquet (a cached DVC output)
+        ${common.data_dir}/p3/nuscenes/occupancy.parquet, NAVSIM metric cases (evaluate.navsim_cases),
+        ${common.data_dir}/p3/<benchmark>/cot.parquet (train: the detailed-mode token budget)
+Writes: reports/evaluate/<model>[@<mode>]/<benchmark>/metrics.json, reports/evaluate/metrics.json,
+        reports/evaluate/runtime.md, and the answers and per-sample scores
+        reports/evaluate/predictions/<model>[@<mode>]/<benchmark>.parquet (a cached DVC output)
 Run:    python -m stages.evaluate
 """
 
@@ -25,6 +33,7 @@ from autodrive_p3.config import Params, flatten, load_params, to_dict
 from autodrive_p3.data.sources import read_split
 from autodrive_p3.evaluation.run import (
     answer,
+    generation_config,
     json_safe,
     make_policy,
     predictions_path,
@@ -33,8 +42,22 @@ from autodrive_p3.evaluation.run import (
     score_benchmark,
     write_results,
 )
+from autodrive_p3.evaluation.runtime import runtime_markdown
 from autodrive_p3.evaluation.scoring import read_cases_folder
+from autodrive_p3.policy.trained_mode import read_trained_mode, scored_modes
 from autodrive_p3.tracking import start_run, write_metrics
+
+
+def model_modes(params: Params, folders: dict[str, Path | None]) -> dict[str, list[str]]:
+    """The modes each policy (name -> its folder, None for a baseline) is scored in (module doc); every folder is
+    checked before any model loads."""
+    cfg = params.evaluate
+    records = [read_trained_mode(f) for f in folders.values() if f is not None]
+    chain = [m for m in cfg.modes if any(r is not None and m in r.modes for r in records)]
+    if not chain:  # no trained folder to follow: the chain's own setting
+        chain = [params.sft.mode] if params.sft.mode in cfg.modes else list(cfg.modes)
+    out = {n: scored_modes(f, cfg.modes, "evaluate.modes", chain) for n, f in folders.items() if f is not None}
+    return {n: out.get(n) or chain[:1] for n in folders}  # a baseline once: its answers ignore the mode
 
 
 def main(params: Params) -> dict[str, float]:
@@ -48,30 +71,45 @@ def main(params: Params) -> dict[str, float]:
             raise ValueError(f"{data}/p3/{b}/samples.parquet: no test samples")
     train = {b: read_split(data, b, "train", "fast") for b in cfg.benchmarks}
 
-    def answers():  # the train answers a derived generation budget reads (detailed mode: the chains of thought)
-        return [s for b in cfg.benchmarks for s in read_split(data, b, "train", cfg.mode)]
+    def answers(mode: str):  # the train answers a derived generation budget reads (detailed: the chains of thought)
+        return lambda: [s for b in cfg.benchmarks for s in read_split(data, b, "train", mode)]
 
+    folders = dict(resolve_model(m, common.models_dir) for m in cfg.models)
+    modes = model_modes(params, folders)  # a mismatched mode is refused here, before any model loads
     results: dict[str, dict[str, dict]] = {}
+    runtime: list[dict] = []
     logged = {"evaluate": to_dict(cfg), "common": to_dict(common)}
     with start_run(params.tracking, "evaluate", logged) as tracker:
-        for model in cfg.models:
-            t0 = time.perf_counter()
-            name, folder = resolve_model(model, common.models_dir)
-            policy = make_policy(name, folder, params, train, answers=answers)
-            results[name] = {}
-            if hasattr(policy, "cfg"):  # a model: the generation budget it ran with
-                results[name]["max_new_tokens"] = policy.cfg.max_new_tokens
-            history, _ = prompt_inputs(name, params)
-            for bench, samples in tests.items():
-                generations = answer(policy, samples, cfg.mode, history, f"{name} {bench}")
-                occupancy = data / "p3" / "nuscenes" / "occupancy.parquet"
-                metrics, rows = score_benchmark(bench, samples, generations, policy.perceives, occupancy, cases)
-                write_results(out_root / name / bench, metrics, rows, predictions_path(out_root, name, bench))
-                tracker.log_metrics({f"{name}/{bench}/{k}": v for k, v in metrics.items() if not math.isnan(v)})
-                results[name][bench] = json_safe(metrics)
-            results[name]["seconds"] = time.perf_counter() - t0
+        for name, folder in folders.items():
+            policy = None
+            for k, mode in enumerate(modes[name]):
+                entry = name if k == 0 else f"{name}@{mode}"
+                t0 = time.perf_counter()
+                if policy is None:
+                    policy = make_policy(name, folder, params, train, answers=answers(mode), mode=mode)
+                results[entry] = {}
+                if hasattr(policy, "cfg"):  # a model: the generation budget of this mode
+                    policy.cfg = generation_config(cfg.generation, folder, answers(mode), mode)
+                    results[entry]["max_new_tokens"] = policy.cfg.max_new_tokens
+                    runtime.append({"model": name, "mode": mode})
+                history, _ = prompt_inputs(name, params)
+                for bench, samples in tests.items():
+                    generations = answer(policy, samples, mode, history, f"{entry} {bench}")
+                    occupancy = data / "p3" / "nuscenes" / "occupancy.parquet"
+                    metrics, rows = score_benchmark(bench, samples, generations, policy.perceives, occupancy, cases)
+                    write_results(out_root / entry / bench, metrics, rows, predictions_path(out_root, entry, bench))
+                    logged_as = entry.replace("@", ":")  # MLflow metric names allow no "@"
+                    tracker.log_metrics(
+                        {f"{logged_as}/{bench}/{k}": v for k, v in metrics.items() if not math.isnan(v)}
+                    )
+                    results[entry][bench] = json_safe(metrics)
+                    if hasattr(policy, "cfg"):
+                        runtime[-1][bench] = results[entry][bench]
+                results[entry]["seconds"] = time.perf_counter() - t0
         write_metrics(out_root / "metrics.json", results)
+        (out_root / "runtime.md").write_text(runtime_markdown(runtime, cfg.benchmarks, cfg.generation.backend))
         tracker.log_artifact(out_root / "metrics.json")
+        tracker.log_artifact(out_root / "runtime.md")
     return flatten(results)
 
 

@@ -204,7 +204,9 @@ def evaluate(
     cases: Path | None = typer.Option(
         None, help="NAVSIM metric cases folder (default: <data_dir>/<evaluate.navsim_cases>)"
     ),
-    mode: str | None = typer.Option(None, help="prompt variant: fast or detailed (default: evaluate.mode)"),
+    mode: str | None = typer.Option(
+        None, help="thinking mode: fast or detailed (default: the model's trained mode, else evaluate.modes[0])"
+    ),
     backend: str | None = typer.Option(
         None, help="hf (in process) or openai (a vLLM server; default: evaluate.generation)"
     ),
@@ -236,10 +238,19 @@ def evaluate(
         generation = dataclasses.replace(generation, backend=backend)
     if max_new_tokens is not None:
         generation = dataclasses.replace(generation, max_new_tokens=max_new_tokens)
-    if mode is not None:
-        p = dataclasses.replace(p, evaluate=dataclasses.replace(p.evaluate, mode=mode))
     metrics = evaluate_model(
-        model, benchmark, samples, out, p, occupancy, cases, split, max_samples, generation, root or project_root()
+        model,
+        benchmark,
+        samples,
+        out,
+        p,
+        occupancy,
+        cases,
+        split,
+        max_samples,
+        generation,
+        root or project_root(),
+        mode=mode,
     )
     print(json.dumps(metrics, indent=2, sort_keys=True))
     print(f"wrote {out / 'metrics.json'} and {out / 'predictions.parquet'}", file=sys.stderr)

@@ -82,6 +82,10 @@ def test_dvc_repro_runs_every_stage(repro):
     assert (repo / "reports/dataset_report/dataset_report.md").exists()
     # the per-model answers are a DVC output of evaluate, left in place by the repro (P3-17)
     assert (repo / "reports/evaluate/predictions/sft/nuscenes.parquet").is_file()
+    # one mode per chain: the fast chain is scored once per model, in fast mode, and so is the untrained base
+    assert not [k for k in metrics if "@" in k]
+    runtime = (repo / "reports/evaluate/runtime.md").read_text()
+    assert "| sft | fast |" in runtime and "| grpo/p3 | fast |" in runtime and "| base | fast |" in runtime
 
 
 @pytest.mark.e2e

@@ -102,12 +102,14 @@ def make_policy(
     answers: Callable[[], list[Sample]] | None = None,
     generation: GenerationConfig | None = None,
     root: str | Path = ".",
+    mode: str | None = None,
 ):
     """The policy behind ``generate(samples, mode, progress=None) -> [Generation]``.
 
     ``train``: benchmark -> its train samples (``ego_mlp`` is fitted on each). ``answers``: the train samples in
-    ``evaluate.mode`` a model's derived generation budget reads (default: every ``train`` sample).
-    ``generation``: default ``evaluate.generation``. ``root``: where sample frame paths are relative to.
+    ``mode`` a model's derived generation budget reads (default: every ``train`` sample). ``generation``: default
+    ``evaluate.generation``. ``root``: where sample frame paths are relative to. ``mode``: the thinking mode whose
+    budget is derived (default: the first of ``evaluate.modes``).
     """
     from autodrive_p3.policy.generate import make_backend
 
@@ -122,7 +124,7 @@ def make_policy(
         return BaselinePolicy(name)
     if answers is None:
         answers = lambda: [s for samples in train.values() for s in samples]  # noqa: E731
-    gen = generation_config(generation or cfg.generation, folder, answers, cfg.mode)
+    gen = generation_config(generation or cfg.generation, folder, answers, mode or cfg.modes[0])
     return make_backend(gen, folder, root, image_only=not prompt_inputs(name, params)[1])
 
 
@@ -189,8 +191,12 @@ def evaluate_model(
     max_samples: int = 0,
     generation: GenerationConfig | None = None,
     root: str | Path = ".",
+    mode: str | None = None,
 ) -> dict[str, Any]:
     """Answer and score ``split`` of a samples file with one MODEL; writes ``out/{metrics.json,predictions.parquet}``.
+
+    ``mode``: the thinking mode (default: the one the model folder records, else the first of ``evaluate.modes``);
+    a mode the folder was not trained in is refused, naming ``--mode``.
 
     ``occupancy`` (nuScenes) defaults to the ``occupancy.parquet`` beside the samples; ``cases`` (NAVSIM) to
     ``common.data_dir / evaluate.navsim_cases``. ``ego_mlp`` is fitted on the file's train split; a model's derived
@@ -213,11 +219,17 @@ def evaluate_model(
     train = {benchmark: [s for s in every if s.split == "train"]}
     if name == "ego_mlp" and not train[benchmark]:
         raise ValueError(f"{samples_path}: no train samples to fit ego_mlp on")
+    if folder is None:
+        mode = mode or params.evaluate.modes[0]
+    else:
+        from autodrive_p3.policy.trained_mode import resolve_mode
+
+        mode = resolve_mode(folder, mode or "auto", "--mode", default=params.evaluate.modes[0])
     answers = None  # fast mode: the train split's labels
-    if params.evaluate.mode == "detailed":  # the chains of thought beside the samples (the cot stage's file)
+    if mode == "detailed":  # the chains of thought beside the samples (the cot stage's file)
         answers = lambda: [s for s in read_samples(samples_path.with_name("cot.parquet")) if s.split == "train"]  # noqa: E731
-    policy = make_policy(name, folder, params, train, answers, generation, root)
-    generations = answer(policy, tests, params.evaluate.mode, prompt_inputs(name, params)[0], f"{name} {benchmark}")
+    policy = make_policy(name, folder, params, train, answers, generation, root, mode=mode)
+    generations = answer(policy, tests, mode, prompt_inputs(name, params)[0], f"{name} {benchmark}")
     if benchmark == "nuscenes":
         occupancy = Path(occupancy) if occupancy is not None else samples_path.with_name("occupancy.parquet")
         loaded: Mapping[str, dict] = {}
