@@ -157,6 +157,7 @@ stages:
       - src/autodrive_p3/metrics
       - src/autodrive_p3/openai_client.py
       - src/autodrive_p3/policy
+      - src/autodrive_p3/registry.py
       - src/autodrive_p3/rewards
       - src/autodrive_p3/tracking.py
       - src/autodrive_p3/types.py
@@ -172,6 +173,49 @@ stages:
       - evaluate
     metrics:  # per-model folders reports/evaluate/<model>/<benchmark>/ are rewritten on every run
       - ${common.reports_dir}/evaluate/metrics.json:
+          cache: false
+  register:  # every evaluated model folder -> a registry version per benchmark; gates move @champion (docs/registry.md)
+    cmd: python -m stages.register
+    deps:
+      - stages/register.py
+      - src/autodrive_p3/answer.py
+      - src/autodrive_p3/atomic.py
+      - src/autodrive_p3/boxes.py
+      - src/autodrive_p3/config.py
+      - src/autodrive_p3/data/occupancy.py
+      - src/autodrive_p3/data/prompts.py
+      - src/autodrive_p3/data/sources.py
+      - src/autodrive_p3/data/store.py
+      - src/autodrive_p3/evaluation/baselines.py
+      - src/autodrive_p3/evaluation/promotion.py
+      - src/autodrive_p3/evaluation/reproduction.py
+      - src/autodrive_p3/evaluation/scoring.py
+      - src/autodrive_p3/frames.py
+      - src/autodrive_p3/metrics
+      - src/autodrive_p3/openai_client.py
+      - src/autodrive_p3/policy
+      - src/autodrive_p3/registry.py
+      - src/autodrive_p3/rewards
+      - src/autodrive_p3/tracking.py
+      - src/autodrive_p3/types.py
+      - ${common.reports_dir}/evaluate/metrics.json
+      - ${common.models_dir}/sft
+      - ${common.models_dir}/grpo/${grpo.variant}
+      - ${common.data_dir}/p3/nuscenes/samples.parquet
+      - ${common.data_dir}/p3/nuscenes/occupancy.parquet
+      - ${common.data_dir}/p3/navsim/samples.parquet
+    params:
+      - common.seed
+      - tracking
+      - evaluate.models
+      - evaluate.benchmarks
+      - evaluate.mode
+      - register
+    outs:
+      - ${common.reports_dir}/register/decision.json:
+          cache: false
+    metrics:
+      - ${common.reports_dir}/register/metrics.json:
           cache: false
   cot:
     cmd: python -m stages.cot

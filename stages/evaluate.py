@@ -1,10 +1,13 @@
 """evaluate: every policy of ``evaluate.models`` answers the test split of every benchmark; answers are scored.
 
 A policy is a model folder under ``models_dir`` (``base``, ``sft``, ...; answered by the ``evaluate.generation``
-backend: hf in process, or openai = a vLLM server of that folder) or a baseline (``constant_velocity``,
-``ego_mlp`` trained here on the train split, ``gt``). Scoring (``autodrive_p3.evaluation.scoring``): nuScenes L2 /
-collision in ST-P3 and UniAD conventions, NAVSIM PDMS v1 and EPDMS v2 (human filter off / on), perception and
-prediction scores, unparsable rate (unparsable answers are planned by the constant-velocity fallback), latency.
+backend: hf in process, or openai = a vLLM server of that folder), a registry version (``models:/<name>@champion``
+or ``models:/<name>/<version>``, resolved by ``autodrive_p3.registry.resolve_model``; its reports go to
+``registry/<name>/<alias>/`` and the run is tagged ``p3.scored/<name> = <version>``) or a baseline
+(``constant_velocity``, ``ego_mlp`` trained here on the train split, ``gt``). Scoring
+(``autodrive_p3.evaluation.scoring``): nuScenes L2 / collision in ST-P3 and UniAD conventions, NAVSIM PDMS v1
+and EPDMS v2 (human filter off / on), perception and prediction scores, unparsable rate (unparsable answers are
+planned by the constant-velocity fallback), latency.
 A GRPO variant's model (``grpo/<variant>``) answers the prompts it was trained on: no history for no_history, the
 last frame as one image for image_only.
 
@@ -36,6 +39,7 @@ from autodrive_p3.evaluation.scoring import (
 )
 from autodrive_p3.policy.budget import resolve_budget
 from autodrive_p3.policy.generate import make_backend
+from autodrive_p3.registry import is_registry_uri, resolve_model
 from autodrive_p3.tracking import start_run, write_metrics
 
 
@@ -49,8 +53,15 @@ def make_policy(name: str, params: Params):
         return BaselinePolicy(name, mlps)
     if name in BASELINES:
         return BaselinePolicy(name)
-    folder = Path(common.models_dir) / name
-    return make_backend(generation_config(params, folder), folder, image_only=not prompt_inputs(name, params)[1])
+    model = resolve_model(name, common.models_dir, params.tracking.uri)  # a folder, or models:/<name>@<alias>
+    image_only = not prompt_inputs(model.model, params)[1]
+    return make_backend(generation_config(params, model.path), model.path, image_only=image_only)
+
+
+def report_folder(name: str) -> str:
+    """A policy's folder under reports/evaluate and its MLflow metric prefix: its name; ``models:/X@a`` ->
+    ``registry/X/a`` and ``models:/X/3`` -> ``registry/X/3`` (MLflow names may not hold ``@``)."""
+    return "registry/" + name.removeprefix("models:/").replace("@", "/") if is_registry_uri(name) else name
 
 
 def prompt_inputs(name: str, params: Params) -> tuple[bool, bool]:
@@ -93,14 +104,17 @@ def main(params: Params) -> dict[str, float]:
             raise ValueError(f"{data}/p3/{b}/samples.parquet: no test samples")
     results: dict[str, dict[str, dict]] = {}
     logged = {"evaluate": to_dict(cfg), "common": to_dict(common)}
-    with start_run(params.tracking, "evaluate", logged) as tracker:
+    # registry references: the version each alias names now is recorded on the run (p3.scored/<name>)
+    resolved = {n: resolve_model(n, common.models_dir, params.tracking.uri) for n in cfg.models if is_registry_uri(n)}
+    scored = {f"p3.scored/{r.name}": str(r.version) for r in resolved.values()}
+    with start_run(params.tracking, "evaluate", logged, scored) as tracker:
         for name in cfg.models:
             t0 = time.perf_counter()
             policy = make_policy(name, params)
             results[name] = {}
             if hasattr(policy, "cfg"):  # a model: the generation budget it ran with
                 results[name]["max_new_tokens"] = policy.cfg.max_new_tokens
-            history, _ = prompt_inputs(name, params)
+            history, _ = prompt_inputs(resolved[name].model if name in resolved else name, params)
             for bench, samples in tests.items():
                 shown = samples if history else [dataclasses.replace(s, history=()) for s in samples]
                 generations = policy.generate(shown, cfg.mode)
@@ -113,11 +127,12 @@ def main(params: Params) -> dict[str, float]:
                     metrics.update(bench_metrics)
                     for r, p in zip(rows, per_sample, strict=True):
                         r.update(p)
-                folder = out_root / name / bench
+                folder = out_root / report_folder(name) / bench
                 folder.mkdir(parents=True, exist_ok=True)
                 write_metrics(folder / "metrics.json", _json_safe(metrics))
                 write_table(pa.Table.from_pylist(rows), folder / "predictions.parquet")
-                tracker.log_metrics({f"{name}/{bench}/{k}": v for k, v in metrics.items() if not math.isnan(v)})
+                prefix = f"{report_folder(name)}/{bench}"
+                tracker.log_metrics({f"{prefix}/{k}": v for k, v in metrics.items() if not math.isnan(v)})
                 results[name][bench] = _json_safe(metrics)
             results[name]["seconds"] = time.perf_counter() - t0
         write_metrics(out_root / "metrics.json", results)

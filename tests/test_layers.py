@@ -6,7 +6,7 @@ policy -> (training, evaluation) -> cli. A package imports itself and the layers
 its own layer. Decided where DESIGN.md is silent (docs/architecture.md): ``boxes`` (box geometry), ``atomic``
 (atomic writes) and ``openai_client`` (the HTTP client of OpenAI-compatible servers) sit in the bottom layer;
 ``answer`` may name ``types.Sample`` (the renderer's argument); ``tracking`` and ``profiles`` (both only read
-config) sit beside world, data and metrics.
+config) sit beside world, data and metrics; ``registry`` (the model registry) sits there too, on ``tracking``'s store.
 
 Every import counts, also the ones inside functions: a lazy import is still a dependency.
 """
@@ -25,7 +25,7 @@ SRC = ROOT / "src" / "autodrive_p3"
 
 BOTTOM = {"types", "frames", "boxes", "atomic", "openai_client"}
 CONFIG = BOTTOM | {"answer", "config"}
-MIDDLE = CONFIG | {"world", "data", "metrics", "tracking", "profiles"}
+MIDDLE = CONFIG | {"world", "data", "metrics", "tracking", "profiles", "registry"}
 
 # package -> the packages it may import (besides itself)
 MAY_IMPORT: dict[str, set[str]] = {
@@ -41,6 +41,7 @@ MAY_IMPORT: dict[str, set[str]] = {
     "metrics": CONFIG,
     "tracking": CONFIG,
     "profiles": CONFIG,
+    "registry": CONFIG | {"tracking"},  # the model registry sits on the tracking store (docs/architecture.md)
     "rewards": MIDDLE,
     "policy": MIDDLE | {"rewards"},
     "training": MIDDLE | {"rewards", "policy"},

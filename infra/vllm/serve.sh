@@ -5,10 +5,16 @@
 #   infra/vllm/serve.sh infer   models/grpo/p3        # OpenAI-compatible server for evaluation (policy/generate.py openai)
 #   infra/vllm/serve.sh teacher /ckpt/Qwen2.5-VL-72B-Instruct   # the P3-CoT teacher (cot stage, teacher: openai)
 #   infra/vllm/serve.sh rollout models/sft            # TRL server mode for GRPO rollouts (grpo.trainer.vllm_mode: server)
+#   infra/vllm/serve.sh infer models:/autodrive-p3-nuscenes-fast@champion   # the registry's champion (docs/registry.md)
+# A models:/<name>@<alias> or models:/<name>/<version> reference is resolved by the project's python (PROJECT_PY,
+# default .venv/bin/python: autodrive_p3.registry, the store of params.yaml / MLFLOW_TRACKING_URI) to a local copy.
 set -euo pipefail
 mode=${1:?usage: serve.sh infer|teacher|rollout MODEL_DIR}
 model=${2:?usage: serve.sh infer|teacher|rollout MODEL_DIR}
 venv=${VLLM_VENV:-.venv-vllm}
+if [[ "$model" == models:/* ]]; then
+  model=$("${PROJECT_PY:-.venv/bin/python}" -m autodrive_p3.registry "$model")
+fi
 host=${VLLM_HOST:-127.0.0.1}
 port=${VLLM_PORT:-8000}
 # 6 nuScenes frames (one video of 432 visual tokens) or 4 stitched NAVSIM frames (288) per prompt.

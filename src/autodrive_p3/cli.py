@@ -282,5 +282,88 @@ def show(
     print(show_sample(sample_id, data_dir, roots, p.build_data.nuscenes_version, out))
 
 
+registry_app = typer.Typer(no_args_is_help=True, help="The MLflow model registry: versions, aliases, promotion.")
+app.add_typer(registry_app, name="registry")
+
+
+def _registry(params: Path | None):
+    from autodrive_p3.config import load_params
+    from autodrive_p3.registry import connect
+
+    p = load_params(_params(params))
+    return p, connect(p.tracking.uri)
+
+
+@registry_app.command("list")
+def registry_list(
+    prefix: str = typer.Option("", help="only registered models whose name starts with this"),
+    params: Path | None = typer.Option(None, help="tracking.uri from here; " + PARAMS_HELP),
+) -> None:
+    """Every registered model: its versions (model folder, gate outcome) and aliases."""
+    from autodrive_p3.registry import list_models
+
+    _, client = _registry(params)
+    models = list_models(client, prefix)
+    if not models:
+        print("no registered models" + (f" starting with {prefix!r}" if prefix else ""))
+    for m in models:
+        print(f"{m['name']}  aliases: " + (", ".join(f"@{a}={v}" for a, v in sorted(m["aliases"].items())) or "none"))
+        for v in m["versions"]:
+            marks = " ".join(f"@{a}" for a in v["aliases"])
+            gate = v["tags"].get("p3.gate", "-")
+            print(f"  v{v['version']:<4} {v['model'] or '?':<20} gate: {gate:<7} {marks}")
+
+
+@registry_app.command("show")
+def registry_show(
+    name: str,
+    version: str = typer.Argument(None, help="a version number or @alias (default: the whole registered model)"),
+    params: Path | None = typer.Option(None, help="tracking.uri from here; " + PARAMS_HELP),
+) -> None:
+    """A registered model (aliases, versions) or one version (source, run, tags) as JSON."""
+    import json
+
+    from autodrive_p3.registry import describe, get_version
+
+    _, client = _registry(params)
+    if version is None:
+        print(json.dumps(describe(client, name), indent=2))
+        return
+    mv = get_version(client, name, version)
+    shown = {"name": name, "version": str(mv.version), "aliases": sorted(mv.aliases), "source": mv.source}
+    print(json.dumps({**shown, "run_id": mv.run_id, "tags": dict(mv.tags)}, indent=2, sort_keys=True))
+
+
+@registry_app.command("promote")
+def registry_promote(
+    name: str,
+    version: str = typer.Argument(..., help="the version number (or @alias, e.g. @challenger) to promote"),
+    force: bool = typer.Option(False, "--force", help="skip the promotion gates"),
+    params: Path | None = typer.Option(None, help="register policy and tracking.uri from here; " + PARAMS_HELP),
+) -> None:
+    """Make a version the @champion (the old one becomes @previous), behind the register gates unless --force."""
+    import json
+
+    from autodrive_p3.evaluation.promotion import promote
+
+    p, client = _registry(params)
+    result = promote(client, name, version, p.register, p.common.seed, force)
+    print(json.dumps(result, indent=2, sort_keys=True))
+    if not result["promoted"]:
+        raise ValueError(f"{name}: version {version} failed the promotion gates (see above; --force skips them)")
+
+
+@registry_app.command("rollback")
+def registry_rollback(
+    name: str, params: Path | None = typer.Option(None, help="tracking.uri from here; " + PARAMS_HELP)
+) -> None:
+    """Move @champion back to @previous."""
+    from autodrive_p3.registry import rollback
+
+    _, client = _registry(params)
+    moved = rollback(client, name)
+    print(f"{name}: @champion {moved['from']} -> {moved['to']}")
+
+
 if __name__ == "__main__":
     sys.exit(main())

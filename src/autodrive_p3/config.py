@@ -527,6 +527,28 @@ class CotConfig:
 
 
 @dataclass(frozen=True)
+class RegisterConfig:
+    """Registry versions of the evaluated models and the promotion gates (stages/register.py, docs/registry.md)."""
+
+    skip: tuple[str, ...]  # model folders of evaluate.models never registered (base: untrained weights)
+    primary: dict[str, str]  # benchmark -> metric that must win: paired-bootstrap 95 % CI lower bound > 0
+    margins: dict[str, float]  # metric -> how much worse than a reference it may get (its own unit)
+    baselines: tuple[str, ...]  # evaluate baselines each candidate is also gated against (besides @champion)
+    max_unparsable_rate: float  # absolute gate on the candidate's unparsable rate
+    n_boot: int  # bootstrap replicates
+
+    def __post_init__(self) -> None:
+        if not self.primary or any(b not in ("nuscenes", "navsim") for b in self.primary):
+            raise ValueError(f"primary must map benchmarks (nuscenes, navsim) to a metric, got {self.primary}")
+        if any(v < 0 for v in self.margins.values()):
+            raise ValueError(f"margins must be >= 0, got {self.margins}")
+        if not 0.0 <= self.max_unparsable_rate <= 1.0:
+            raise ValueError(f"max_unparsable_rate must be in [0, 1], got {self.max_unparsable_rate}")
+        if self.n_boot < 100:
+            raise ValueError(f"n_boot must be >= 100, got {self.n_boot}")
+
+
+@dataclass(frozen=True)
 class Params:
     """The whole of params.yaml."""
 
@@ -543,6 +565,7 @@ class Params:
     evaluate: EvaluateConfig
     cot: CotConfig
     grpo: GRPOConfig
+    register: RegisterConfig
     # Stage sections are added here as stages land; params.yaml and this class must agree key for key.
 
 
@@ -687,6 +710,7 @@ __all__ = [
     "CotConfig",
     "CotOpenAIConfig",
     "Params",
+    "RegisterConfig",
     "RewardWeightsConfig",
     "RewardsConfig",
     "SFTConfig",

@@ -245,3 +245,20 @@ grpo:
     vllm_mode: server     # server: a separate vLLM process (infra/vllm); colocate: same process
     vllm_server_host: 127.0.0.1
     vllm_server_port: 8000
+
+register:                 # the model registry (stages/register.py, docs/registry.md): one registered model per
+                          #   benchmark and mode, <tracking.registered_model>-<benchmark>-<evaluate.mode>
+  skip: [base]            # evaluate.models never registered (base: the untrained tiny model); baselines never are
+  primary:                # the metric that must win against each reference: paired-bootstrap 95 % CI lower bound > 0
+    nuscenes: stp3/l2_avg
+    navsim: pdms_v1
+  margins:                # the other gated metrics: mean worsening against a reference at most this (metric's unit)
+    unparsable_rate: 0.02
+    stp3/collision_avg: 0.1   # percent
+    uniad/l2_avg: 0.05        # m
+    uniad/collision_avg: 0.1  # percent
+    epdms_v2: 0.01
+  baselines: []           # evaluate baselines gated against besides @champion (paper profile: constant_velocity,
+                          #   ego_mlp); empty here: the tiny model does not beat them (README "Results")
+  max_unparsable_rate: 0.5  # absolute gate: a candidate answering worse than this is never promoted
+  n_boot: 2000            # bootstrap replicates of each paired comparison (seeded by common.seed)

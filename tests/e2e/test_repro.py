@@ -80,6 +80,24 @@ def test_dvc_repro_runs_every_stage(repro):
     # the GT trajectory is the sanity upper bound of the open-loop metric
     assert metrics["gt"]["nuscenes"]["stp3/l2_avg"] < 0.01
     assert (repo / "reports/dataset_report/dataset_report.md").exists()
+    assert "register" in stages
+
+
+@pytest.mark.e2e
+def test_first_repro_registers_and_promotes(repro):
+    """Each evaluated model folder is a version per benchmark; the first run has no champion, so SFT is promoted."""
+    repo, run, first = repro
+    assert first.returncode == 0
+    decision = json.loads((repo / "reports/register/decision.json").read_text())
+    assert set(decision["registered_models"]) == {"autodrive-p3-nuscenes-fast", "autodrive-p3-navsim-fast"}
+    for name, entry in decision["registered_models"].items():
+        outcomes = {c["model"]: c["outcome"] for c in entry["candidates"]}
+        assert set(outcomes) == {"sft", "grpo/p3"}, name
+        assert outcomes["sft"] == "promoted", entry
+        assert entry["aliases"]["champion"] == "1"
+    listed = run(sys.executable, "-m", "autodrive_p3.cli", "registry", "list")
+    assert listed.returncode == 0, listed.stderr[-2000:]
+    assert "autodrive-p3-nuscenes-fast  aliases: " in listed.stdout and "@champion=1" in listed.stdout
 
 
 @pytest.mark.e2e
