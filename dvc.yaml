@@ -171,8 +171,11 @@ stages:
     params:
       - common.seed
       - evaluate
-    metrics:  # per-model folders reports/evaluate/<model>/<benchmark>/ are rewritten on every run
-      - ${common.reports_dir}/evaluate/metrics.json:
+    outs:
+      - ${common.reports_dir}/evaluate/all_metrics.json:  # every sub-metric; the headline is the DVC metric
+          cache: false
+    metrics:  # per-model folders reports/evaluate/<model>/<benchmark>/ are rewritten on every run; timings.json
+      - ${common.reports_dir}/evaluate/metrics.json:  # (wall clock) is not tracked, so reruns leave dvc.lock
           cache: false
   register:  # every evaluated model folder -> a registry version per benchmark; gates move @champion (docs/registry.md)
     cmd: python -m stages.register

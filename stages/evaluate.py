@@ -13,7 +13,9 @@ last frame as one image for image_only.
 
 Reads:  ${common.models_dir}/<model>, ${common.data_dir}/p3/<benchmark>/samples.parquet (test, train for ego_mlp),
         ${common.data_dir}/p3/nuscenes/occupancy.parquet, NAVSIM metric cases (evaluate.navsim_cases)
-Writes: reports/evaluate/<model>/<benchmark>/{metrics.json,predictions.parquet}, reports/evaluate/metrics.json
+Writes: reports/evaluate/<model>/<benchmark>/{metrics.json,timings.json,predictions.parquet},
+        reports/evaluate/metrics.json (headline: DVC metrics), all_metrics.json (every sub-metric), timings.json
+        (wall clock, seconds, Hz: not tracked by DVC, so identical results leave dvc.lock unchanged)
 Run:    python -m stages.evaluate
 """
 
@@ -30,6 +32,7 @@ from autodrive_p3.config import Params, flatten, load_params, to_dict
 from autodrive_p3.data.sources import read_split
 from autodrive_p3.data.store import write_table
 from autodrive_p3.evaluation.baselines import BASELINES, BaselinePolicy, EgoMLP
+from autodrive_p3.evaluation.reproduction import BENCH_METRICS
 from autodrive_p3.evaluation.scoring import (
     navsim_metrics,
     nuscenes_metrics,
@@ -89,6 +92,15 @@ def generation_config(params: Params, folder: Path):
     return dataclasses.replace(cfg.generation, max_new_tokens=budget)
 
 
+def headline(results: dict) -> dict:
+    """The DVC metrics of ``dvc metrics show``: per policy and benchmark, the reported metrics only (the paper's
+    L2 / collision averages, PDMS / EPDMS, perception, prediction, unparsable rate); all_metrics.json has all."""
+    return {
+        name: {b: {k: v[k] for k in BENCH_METRICS[b] if k in v} for b, v in per.items() if isinstance(v, dict)}
+        for name, per in results.items()
+    }
+
+
 def _json_safe(d: dict) -> dict:
     return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in d.items()}
 
@@ -135,8 +147,11 @@ def main(params: Params) -> dict[str, float]:
                 tracker.log_metrics({f"{prefix}/{k}": v for k, v in metrics.items() if not math.isnan(v)})
                 results[name][bench] = _json_safe(metrics)
             results[name]["seconds"] = time.perf_counter() - t0
-        write_metrics(out_root / "metrics.json", results)
-        tracker.log_artifact(out_root / "metrics.json")
+        # every sub-metric: an ordinary output; timings beside it (not hashed by DVC); the headline: DVC's metric
+        write_metrics(out_root / "all_metrics.json", results, timings_path=out_root / "timings.json")
+        write_metrics(out_root / "metrics.json", headline(results))
+        tracker.log_artifact(out_root / "all_metrics.json")
+        tracker.log_artifact(out_root / "timings.json")
     return flatten(results)
 
 

@@ -287,14 +287,55 @@ def provenance(root: Path | None = None) -> dict[str, str]:
     return tags
 
 
-def write_metrics(path: str | Path, metrics: dict[str, Any]) -> None:
-    """Write a stage's ``metrics.json`` (sorted, indented) atomically: a crash never leaves half a file."""
-    import json
+def is_timing(key: str) -> bool:
+    """A wall-clock figure (``seconds``, ``*_seconds``, ``*_s``, ``*_per_s``, ``hz``, ``latency*``): it differs
+    between two runs with identical results, so it stays out of the metric files DVC hashes.
 
+    >>> [k for k in ("seconds", "nuscenes_build_s", "hz", "latency_p90_s", "steps", "l2_avg") if is_timing(k)]
+    ['seconds', 'nuscenes_build_s', 'hz', 'latency_p90_s']
+    """
+    leaf = key.rsplit("/", 1)[-1]
+    return leaf in ("seconds", "hz") or leaf.endswith(("_seconds", "_s")) or leaf.startswith("latency")
+
+
+def split_timings(metrics: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(metrics without timings, the timings), nested dicts split alike."""
+    kept: dict[str, Any] = {}
+    timings: dict[str, Any] = {}
+    for k, v in metrics.items():
+        if isinstance(v, dict):
+            kv, tv = split_timings(v)
+            kept[k] = kv
+            if tv:
+                timings[k] = tv
+        elif is_timing(str(k)):
+            timings[k] = v
+        else:
+            kept[k] = v
+    return kept, timings
+
+
+def write_metrics(path: str | Path, metrics: dict[str, Any], timings_path: str | Path | None = None) -> None:
+    """Write a stage's ``metrics.json`` (sorted, indented) atomically: a crash never leaves half a file.
+
+    Timings (:func:`is_timing`) go to ``timings_path`` instead (default: ``timings.json`` beside a ``metrics.json``,
+    else ``<stem>_timings.json``), a file DVC does not track, so a rerun with identical results leaves
+    ``dvc.lock`` as it was; MLflow still gets every figure from the stage.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    kept, timings = split_timings(metrics)
+    if timings:
+        default = "timings.json" if path.name == "metrics.json" else f"{path.stem}_timings.json"
+        _write_json(Path(timings_path) if timings_path else path.with_name(default), timings)
+    _write_json(path, kept)
+
+
+def _write_json(path: Path, data: dict[str, Any]) -> None:
+    import json
+
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
+    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
     os.replace(tmp, path)
 
 

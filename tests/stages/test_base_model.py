@@ -8,6 +8,7 @@ import json
 import pytest
 
 from autodrive_p3.policy.model import ModelFolderError, load_policy
+from autodrive_p3.tracking import split_timings
 from stages import base_model
 from tests.factories import tmp_params, write_fixture
 
@@ -19,7 +20,9 @@ def test_tiny_base_model(tmp_path, monkeypatch):
     model, processor = load_policy(tmp_path / "models" / "base")
     assert metrics["parameters"] == sum(p.numel() for p in model.parameters())
     assert metrics["corpus_texts"] == 2 * 2 * 4 * 2  # 2 sources x 4 train samples x 2 modes x (prompt, target)
-    assert json.loads((tmp_path / "reports" / "base_model" / "metrics.json").read_text()) == pytest.approx(metrics)
+    assert json.loads((tmp_path / "reports" / "base_model" / "metrics.json").read_text()) == pytest.approx(
+        split_timings(metrics)[0]
+    )
 
 
 def test_local_folder_is_checked_and_linked(tmp_path, monkeypatch):

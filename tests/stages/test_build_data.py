@@ -11,6 +11,7 @@ import pytest
 from autodrive_p3.config import load_params
 from autodrive_p3.data.occupancy import read_occupancy
 from autodrive_p3.data.store import read_samples
+from autodrive_p3.tracking import split_timings
 from stages import build_data, dataset_report
 from tests.conftest import REPO_ROOT
 from tests.fixtures import navsim_tiny, nuscenes_tiny
@@ -57,7 +58,9 @@ def test_build_data_then_dataset_report(world, params):
     assert nav[0].frames[0].startswith("data/p3/navsim/frames/") and (tmp_path / nav[0].frames[0]).is_file()
     occ = read_occupancy(tmp_path / "data/p3/nuscenes/occupancy.parquet")
     assert [r["metric_ref"] for r in occ] == [s.metric_ref for s in nus]
-    assert json.loads((tmp_path / "reports/build_data/metrics.json").read_text()) == pytest.approx(metrics)
+    assert json.loads((tmp_path / "reports/build_data/metrics.json").read_text()) == pytest.approx(
+        split_timings(metrics)[0]
+    )
 
     report = dataset_report.main(params)
     assert report["nuscenes_frames"] == 2 and report["navsim_frames"] == 3

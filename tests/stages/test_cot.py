@@ -9,6 +9,7 @@ import pytest
 
 from autodrive_p3.config import load_params
 from autodrive_p3.data.store import read_samples, write_samples
+from autodrive_p3.tracking import split_timings
 from stages import cot
 from tests.conftest import REPO_ROOT
 from tests.unit.data.cot.fakes import ChatServer, echo_answer, make_sample, openai_cfg, prompt_of
@@ -36,7 +37,7 @@ def test_template_teacher(params, tmp_path):
         assert [s.sample_id for s in fast] == [s.sample_id for s in kept]
         assert all(not (s.think_perception or s.think_prediction or s.think_planning) for s in fast)
         assert (tmp_path / f"data/p3/{source}/cot_cache").is_dir()
-    assert json.loads((tmp_path / "reports/cot/metrics.json").read_text()) == pytest.approx(metrics)
+    assert json.loads((tmp_path / "reports/cot/metrics.json").read_text()) == pytest.approx(split_timings(metrics)[0])
     report = json.loads((tmp_path / "reports/cot/report.json").read_text())
     assert report["nuscenes"]["teacher"] == "template" and report["navsim"]["think_planning_chars"]["mean"] > 0
 

@@ -38,7 +38,23 @@ def test_evaluate_stage(tmp_path, monkeypatch):
     preds = pq.read_table(tmp_path / "reports/evaluate/ego_mlp/navsim/predictions.parquet").to_pylist()
     assert len(preds) == 2 and all(r["parsed"] for r in preds) and "pdms_v1" in preds[0]
     per_model = json.loads((tmp_path / "reports/evaluate/base/nuscenes/metrics.json").read_text())
-    assert per_model == report["base"]["nuscenes"]
+    full = json.loads((tmp_path / "reports/evaluate/all_metrics.json").read_text())
+    assert per_model == full["base"]["nuscenes"] and "stp3/l2_3s" in per_model
+    # the DVC metric is the headline: reported metrics only, no timings (they would dirty dvc.lock on a rerun)
+    assert set(report["base"]["nuscenes"]) == {
+        "stp3/l2_avg",
+        "stp3/collision_avg",
+        "uniad/l2_avg",
+        "uniad/collision_avg",
+        "perception",
+        "prediction",
+        "unparsable_rate",
+    }
+    timings = json.loads((tmp_path / "reports/evaluate/timings.json").read_text())
+    assert "seconds" in timings["gt"] and "hz" in timings["gt"]["navsim"] and "seconds" not in full["gt"]
+    assert "hz" not in per_model and "hz" in json.loads(
+        (tmp_path / "reports/evaluate/base/nuscenes/timings.json").read_text()
+    )
     # the reproduction's per-sample values, read back from these outputs, average to the stage's figures exactly
     from autodrive_p3.evaluation.reproduction import collect_run
 

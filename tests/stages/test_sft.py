@@ -8,6 +8,7 @@ import json
 import mlflow
 
 from autodrive_p3.policy.model import load_policy
+from autodrive_p3.tracking import split_timings
 from stages import base_model, sft
 from tests.factories import tmp_params, write_fixture
 
@@ -22,7 +23,7 @@ def test_sft_stage(tmp_path, monkeypatch):
     metrics = sft.main(params)
     assert metrics["steps"] == 3 and metrics["samples"] == 6 and metrics["resumed_from_step"] == 0
     assert metrics["warmup_steps"] == 2
-    assert json.loads((tmp_path / "reports" / "sft" / "metrics.json").read_text()) == metrics
+    assert json.loads((tmp_path / "reports" / "sft" / "metrics.json").read_text()) == split_timings(metrics)[0]
     assert (tmp_path / "reports" / "sft" / "curve.csv").read_text().count("\n") == 1 + 3
     load_policy(tmp_path / "models" / "sft")
 

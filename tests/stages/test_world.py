@@ -6,6 +6,7 @@ import dataclasses
 import json
 
 from autodrive_p3.config import load_params
+from autodrive_p3.tracking import split_timings
 from stages.world import main
 from tests.unit.world.conftest import tiny_world_config
 
@@ -23,5 +24,5 @@ def test_world_stage_writes_both_datasets_and_metrics(tmp_path, monkeypatch, rep
     world = tmp_path / "data" / "world"
     assert (world / "nuscenes" / cfg.version / "sample.json").exists()
     assert len(list((world / "navsim" / "navsim_logs" / "trainval").glob("*.pkl"))) == 1
-    assert json.loads((tmp_path / "rep" / "world" / "metrics.json").read_text()) == metrics
+    assert json.loads((tmp_path / "rep" / "world" / "metrics.json").read_text()) == split_timings(metrics)[0]
     assert metrics["nuscenes_scenes"] == 1 and metrics["navsim_metric_cases"] == 1

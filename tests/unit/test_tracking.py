@@ -167,3 +167,20 @@ def test_a_stage_whose_launcher_is_sigtermed_stops_and_is_marked_killed(cfg, tmp
     while client.get_run(run_id).info.status == "RUNNING" and time.time() < deadline:
         time.sleep(0.2)
     assert client.get_run(run_id).info.status == "KILLED"
+
+
+def test_write_metrics_keeps_timings_out_of_the_dvc_metric_file(tmp_path):
+    """Wall-clock figures go to timings.json (not tracked by DVC): a rerun with identical results writes an
+    identical metrics.json, so dvc.lock does not change."""
+    import json
+
+    from autodrive_p3.tracking import write_metrics
+
+    write_metrics(tmp_path / "metrics.json", {"steps": 2.0, "seconds": 1.5, "m": {"l2": 0.1, "hz": 3.0}})
+    first = (tmp_path / "metrics.json").read_bytes()
+    write_metrics(tmp_path / "metrics.json", {"steps": 2.0, "seconds": 9.9, "m": {"l2": 0.1, "hz": 0.5}})
+    assert (tmp_path / "metrics.json").read_bytes() == first
+    assert json.loads(first) == {"steps": 2.0, "m": {"l2": 0.1}}
+    assert json.loads((tmp_path / "timings.json").read_text()) == {"seconds": 9.9, "m": {"hz": 0.5}}
+    write_metrics(tmp_path / "all.json", {"x_seconds": 1.0})
+    assert json.loads((tmp_path / "all_timings.json").read_text()) == {"x_seconds": 1.0}
