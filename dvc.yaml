@@ -220,6 +220,31 @@ stages:
     metrics:
       - ${common.reports_dir}/register/metrics.json:
           cache: false
+  report:  # the paper's tables and figures from this run's outputs, paper figures beside (docs/report.md)
+    cmd: python -m stages.report
+    deps:
+      - stages/report.py
+      - src/autodrive_p3/atomic.py
+      - src/autodrive_p3/config.py
+      - src/autodrive_p3/evaluation/paper_report.py
+      - src/autodrive_p3/tracking.py
+      - src/autodrive_p3/types.py
+      - ${common.reports_dir}/evaluate/all_metrics.json
+      - ${common.reports_dir}/grpo/${grpo.variant}/metrics.json
+      - ${common.reports_dir}/grpo/${grpo.variant}/curve.csv
+      - ${common.reports_dir}/register/decision.json
+    params:
+      - evaluate.mode
+      - grpo.variant
+    outs:
+      - ${common.reports_dir}/paper/README.md:
+          cache: false
+    metrics:
+      - ${common.reports_dir}/paper/metrics.json:
+          cache: false
+    plots:  # image plots: `dvc plots show` renders them offline (no vega from a CDN)
+      - ${common.reports_dir}/paper/figures:
+          cache: false
   cot:
     cmd: python -m stages.cot
     deps:

@@ -80,7 +80,7 @@ def test_dvc_repro_runs_every_stage(repro):
     # the GT trajectory is the sanity upper bound of the open-loop metric
     assert metrics["gt"]["nuscenes"]["stp3/l2_avg"] < 0.01
     assert (repo / "reports/dataset_report/dataset_report.md").exists()
-    assert "register" in stages
+    assert {"register", "report"} <= set(stages)
 
 
 @pytest.mark.e2e
@@ -95,6 +95,9 @@ def test_first_repro_registers_and_promotes(repro):
         assert set(outcomes) == {"sft", "grpo/p3"}, name
         assert outcomes["sft"] == "promoted", entry
         assert entry["aliases"]["champion"] == "1"
+    paper = (repo / "reports/paper/README.md").read_text()
+    assert "## Table 1" in paper and "## Table 5" in paper and "not run" in paper  # ablations are on demand
+    assert {"kl.png", "reward_total.png"} <= {p.name for p in (repo / "reports/paper/figures").iterdir()}
     listed = run(sys.executable, "-m", "autodrive_p3.cli", "registry", "list")
     assert listed.returncode == 0, listed.stderr[-2000:]
     assert "autodrive-p3-nuscenes-fast  aliases: " in listed.stdout and "@champion=1" in listed.stdout
@@ -108,3 +111,23 @@ def test_second_repro_is_a_no_op(repro):
     second = run(sys.executable, "-m", "dvc", "repro")
     assert second.returncode == 0, second.stderr[-3000:]
     assert "Running stage" not in second.stdout, second.stdout[-3000:]
+    # the default pipeline is clean (timings live in untracked timings.json files, never in hashed metric files)
+    status = run(sys.executable, "-m", "dvc", "status", "dvc.yaml")
+    assert status.returncode == 0 and "up to date" in status.stdout, status.stdout[-3000:]
+
+
+@pytest.mark.e2e
+def test_dvc_metrics_show_is_readable(repro):
+    """Headline metrics per stage (evaluate's every sub-metric is reports/evaluate/all_metrics.json)."""
+    _, run, first = repro
+    assert first.returncode == 0
+    shown = run(sys.executable, "-m", "dvc", "metrics", "show", "--json")
+    assert shown.returncode == 0, shown.stderr[-2000:]
+
+    def leaves(d) -> int:
+        return sum(leaves(v) for v in d.values()) if isinstance(d, dict) else 1
+
+    files = json.loads(shown.stdout)["workspace"]["data"]
+    assert "reports/register/metrics.json" in files and "reports/paper/metrics.json" in files
+    assert leaves(files) < 200, leaves(files)
+    assert not any("seconds" in json.dumps(v) for v in files.values())
