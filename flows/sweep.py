@@ -1,8 +1,13 @@
 """Prefect flow: the GRPO reward-weight and KL sweeps, every point a DVC experiment, all in one MLflow experiment.
 
-Each point is ``dvc exp run -S ...`` of the default pipeline (so ``grpo``, the default variant, reruns with the
-point's weights or beta; upstream stages stay cached) with ``tracking.experiment`` set to one sweep experiment,
-so the MLflow UI compares every point's curves side by side and ``dvc exp show`` lists them as experiments.
+Each point is ``dvc exp run --temp -S ...`` of the default pipeline (so ``grpo``, the default variant, reruns with
+the point's weights or beta; upstream stages stay cached) with ``tracking.experiment`` set to one sweep
+experiment, so the MLflow UI compares every point's curves side by side and ``dvc exp show`` lists them as
+experiments. ``--temp`` runs each point in its own temporary copy of the committed workspace: a point starts from
+the committed params plus its own ``-S`` overrides only (without it ``dvc exp run`` leaves each point applied in
+the workspace and the next point inherits it: the KL points trained with the last weight point's weights). The
+evaluate run logs the ``grpo`` and ``rewards`` params it evaluated, so MLflow's compare view lines weights and
+KL up against the metrics.
 
 Run::
 
@@ -31,8 +36,8 @@ def sweep_points(weights=WEIGHTS, betas=BETAS, experiment: str = "autodrive-p3-g
     """``dvc exp run`` argument lists: one per weight set (beta from params), one per beta (weights from params).
 
     >>> pts = sweep_points(weights=[(1, 1, 1, 7)], betas=[0.0])
-    >>> pts[0][:4]
-    ['exp', 'run', '-n', 'grpo-w1-1-1-7']
+    >>> pts[0][:5]
+    ['exp', 'run', '--temp', '-n', 'grpo-w1-1-1-7']
     >>> pts[1][-1]
     'grpo.trainer.beta=0.0'
     """
@@ -40,10 +45,11 @@ def sweep_points(weights=WEIGHTS, betas=BETAS, experiment: str = "autodrive-p3-g
     for w in weights:
         name = "grpo-w" + "-".join(f"{x:g}" for x in w)
         sets = [f"rewards.weights.{c}={x}" for c, x in zip(COMPONENTS, w, strict=True)]
-        out.append(["exp", "run", "-n", name, "-S", f"tracking.experiment={experiment}", *_flags(sets)])
+        out.append(["exp", "run", "--temp", "-n", name, "-S", f"tracking.experiment={experiment}", *_flags(sets)])
     for b in betas:
         sets = [f"grpo.trainer.beta={float(b)}"]
-        out.append(["exp", "run", "-n", f"grpo-beta{b:g}", "-S", f"tracking.experiment={experiment}", *_flags(sets)])
+        name = f"grpo-beta{b:g}"
+        out.append(["exp", "run", "--temp", "-n", name, "-S", f"tracking.experiment={experiment}", *_flags(sets)])
     return out
 
 
@@ -51,7 +57,7 @@ def _flags(sets: list[str]) -> list[str]:
     return [x for s in sets for x in ("-S", s)]
 
 
-@task(retries=1, retry_delay_seconds=10, task_run_name="dvc-{args[3]}")
+@task(retries=1, retry_delay_seconds=10, task_run_name="dvc-{args[4]}")
 def run_point(args: list[str], root: Path = REPO_ROOT) -> str:
     logger = get_run_logger()
     cmd = [sys.executable, "-m", "dvc", *args]
@@ -59,7 +65,7 @@ def run_point(args: list[str], root: Path = REPO_ROOT) -> str:
     proc = subprocess.run(cmd, cwd=root, capture_output=True, text=True)
     if proc.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed ({proc.returncode}):\n{proc.stderr[-4000:]}")
-    return args[3]
+    return args[4]
 
 
 @flow(name="autodrive-p3-grpo-sweep", log_prints=True)
@@ -69,7 +75,7 @@ def sweep(dry_run: bool = False, experiment: str = "autodrive-p3-grpo-sweep") ->
     if dry_run:
         for p in points:
             print("dvc", " ".join(p))
-        return [p[3] for p in points]
+        return [p[4] for p in points]
     return [run_point(p) for p in points]
 
 

@@ -115,7 +115,9 @@ def main(params: Params) -> dict[str, float]:
         if not samples:
             raise ValueError(f"{data}/p3/{b}/samples.parquet: no test samples")
     results: dict[str, dict[str, dict]] = {}
-    logged = {"evaluate": to_dict(cfg), "common": to_dict(common)}
+    # the GRPO and reward params of the models it scores: MLflow's compare view lines sweep points up by them
+    logged = {"evaluate": to_dict(cfg), "common": to_dict(common), "grpo": to_dict(params.grpo)}
+    logged["rewards"] = to_dict(params.rewards)
     # registry references: the version each alias names now is recorded on the run (p3.scored/<name>)
     resolved = {n: resolve_model(n, common.models_dir, params.tracking.uri) for n in cfg.models if is_registry_uri(n)}
     scored = {f"p3.scored/{r.name}": str(r.version) for r in resolved.values()}

@@ -243,6 +243,8 @@ def test_evaluate_scores_a_version_by_alias(evaluated, tmp_path, monkeypatch):
         [experiment], "attributes.run_name = 'evaluate'", order_by=["start_time DESC"], max_results=1
     )
     assert runs[0].data.tags[f"p3.scored/{NAME}"] == "1"
+    # the run carries the GRPO and reward params of what it scored (sweep points compare in MLflow)
+    assert {"grpo.trainer.beta", "rewards.weights.planning"} <= set(runs[0].data.params)
     openai = dataclasses.replace(generation, backend="openai")
     served = dataclasses.replace(params, evaluate=dataclasses.replace(ev, generation=openai))
     policy = evaluate.make_policy(ref, served)
