@@ -162,6 +162,7 @@ stages:
       - src/autodrive_p3/openai_client.py
       - src/autodrive_p3/policy
       - src/autodrive_p3/progress.py
+      - src/autodrive_p3/registry.py
       - src/autodrive_p3/rewards
       - src/autodrive_p3/tracking.py
       - src/autodrive_p3/types.py
@@ -180,10 +181,80 @@ stages:
       - evaluate
     outs:  # every model's answers and per-sample scores (<model>/<benchmark>.parquet), cached: `dvc checkout` restores them
       - ${common.reports_dir}/evaluate/predictions
-      - ${common.reports_dir}/evaluate/runtime.md:
+      - ${common.reports_dir}/evaluate/all_metrics.json:  # every sub-metric; the headline is the DVC metric
           cache: false
-    metrics:  # per-model folders reports/evaluate/<model>/<benchmark>/ are rewritten on every run
-      - ${common.reports_dir}/evaluate/metrics.json:
+    metrics:  # per-model folders reports/evaluate/<model>/<benchmark>/ are rewritten on every run; timings.json
+      - ${common.reports_dir}/evaluate/metrics.json:  # (wall clock) is not tracked, so reruns leave dvc.lock
+          cache: false
+  register:  # every evaluated model folder -> a registry version per benchmark; gates move @champion (docs/registry.md)
+    cmd: python -m stages.register
+    deps:
+      - stages/register.py
+      - src/autodrive_p3/answer.py
+      - src/autodrive_p3/atomic.py
+      - src/autodrive_p3/boxes.py
+      - src/autodrive_p3/config.py
+      - src/autodrive_p3/data/occupancy.py
+      - src/autodrive_p3/data/prompts.py
+      - src/autodrive_p3/data/sources.py
+      - src/autodrive_p3/data/store.py
+      - src/autodrive_p3/evaluation/baselines.py
+      - src/autodrive_p3/evaluation/promotion.py
+      - src/autodrive_p3/evaluation/run.py
+      - src/autodrive_p3/evaluation/reproduction.py
+      - src/autodrive_p3/evaluation/scoring.py
+      - src/autodrive_p3/frames.py
+      - src/autodrive_p3/metrics
+      - src/autodrive_p3/openai_client.py
+      - src/autodrive_p3/policy
+      - src/autodrive_p3/progress.py
+      - src/autodrive_p3/registry.py
+      - src/autodrive_p3/rewards
+      - src/autodrive_p3/tracking.py
+      - src/autodrive_p3/types.py
+      - ${common.reports_dir}/evaluate/metrics.json
+      - ${common.models_dir}/sft
+      - ${common.models_dir}/grpo/${grpo.variant}
+      - ${common.data_dir}/p3/nuscenes/samples.parquet
+      - ${common.data_dir}/p3/nuscenes/occupancy.parquet
+      - ${common.data_dir}/p3/navsim/samples.parquet
+    params:
+      - common.seed
+      - tracking
+      - evaluate.models
+      - evaluate.benchmarks
+      - evaluate.modes
+      - register
+    outs:
+      - ${common.reports_dir}/register/decision.json:
+          cache: false
+    metrics:
+      - ${common.reports_dir}/register/metrics.json:
+          cache: false
+  report:  # the paper's tables and figures from this run's outputs, paper figures beside (docs/report.md)
+    cmd: python -m stages.report
+    deps:
+      - stages/report.py
+      - src/autodrive_p3/atomic.py
+      - src/autodrive_p3/config.py
+      - src/autodrive_p3/evaluation/paper_report.py
+      - src/autodrive_p3/tracking.py
+      - src/autodrive_p3/types.py
+      - ${common.reports_dir}/evaluate/all_metrics.json
+      - ${common.reports_dir}/grpo/${grpo.variant}/metrics.json
+      - ${common.reports_dir}/grpo/${grpo.variant}/curve.csv
+      - ${common.reports_dir}/register/decision.json
+    params:
+      - evaluate.modes
+      - grpo.variant
+    outs:
+      - ${common.reports_dir}/paper/README.md:
+          cache: false
+    metrics:
+      - ${common.reports_dir}/paper/metrics.json:
+          cache: false
+    plots:  # image plots: `dvc plots show` renders them offline (no vega from a CDN)
+      - ${common.reports_dir}/paper/figures:
           cache: false
   cot:
     cmd: python -m stages.cot

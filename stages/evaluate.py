@@ -1,10 +1,13 @@
 """evaluate: every policy of ``evaluate.models`` answers the test split of every benchmark; answers are scored.
 
 A policy is a model folder under ``models_dir`` (``base``, ``sft``, ...; answered by the ``evaluate.generation``
-backend: hf in process, or openai = a vLLM server of that folder) or a baseline (``constant_velocity``,
-``ego_mlp`` trained here on the train split, ``gt``). Scoring (``autodrive_p3.evaluation.scoring``): nuScenes L2 /
-collision in ST-P3 and UniAD conventions, NAVSIM PDMS v1 and EPDMS v2 (human filter off / on), perception and
-prediction scores, unparsable rate (unparsable answers are planned by the constant-velocity fallback), latency.
+backend: hf in process, or openai = a vLLM server of that folder), a registry version (``models:/<name>@champion``
+or ``models:/<name>/<version>``, resolved by ``autodrive_p3.registry.resolve_model``; its reports go to
+``registry/<name>/<alias>/`` and the run is tagged ``p3.scored/<name> = <version>``) or a baseline
+(``constant_velocity``, ``ego_mlp`` trained here on the train split, ``gt``). Scoring
+(``autodrive_p3.evaluation.scoring``): nuScenes L2 / collision in ST-P3 and UniAD conventions, NAVSIM PDMS v1
+and EPDMS v2 (human filter off / on), perception and prediction scores, unparsable rate (unparsable answers are
+planned by the constant-velocity fallback), latency.
 A GRPO variant's model (``grpo/<variant>``) answers the prompts it was trained on: no history for no_history, the
 last frame as one image for image_only.
 Thinking modes (``evaluate.modes``): a model folder is scored in each listed mode it was trained for (its
@@ -17,9 +20,11 @@ PDMS, Hz, latency mean / p90, generated tokens).
 Reads:  ${common.models_dir}/<model>, ${common.data_dir}/p3/<benchmark>/samples.parquet (test, train for ego_mlp),
         ${common.data_dir}/p3/nuscenes/occupancy.parquet, NAVSIM metric cases (evaluate.navsim_cases),
         ${common.data_dir}/p3/<benchmark>/cot.parquet (train: the detailed-mode token budget)
-Writes: reports/evaluate/<model>[@<mode>]/<benchmark>/metrics.json, reports/evaluate/metrics.json,
-        reports/evaluate/runtime.md, and the answers and per-sample scores
-        reports/evaluate/predictions/<model>[@<mode>]/<benchmark>.parquet (a cached DVC output)
+Writes: reports/evaluate/<model>[@<mode>]/<benchmark>/{metrics.json,timings.json}, reports/evaluate/metrics.json
+        (headline: DVC metrics), all_metrics.json (every sub-metric), timings.json and runtime.md (wall clock,
+        seconds, Hz: not tracked by DVC, so identical results leave dvc.lock unchanged), and the answers and
+        per-sample scores reports/evaluate/predictions/<model>[@<mode>]/<benchmark>.parquet (a cached DVC output).
+        A registry reference ``models:/X@alias`` reports under ``registry/X/alias``.
 Run:    python -m stages.evaluate
 """
 
@@ -31,6 +36,7 @@ from pathlib import Path
 
 from autodrive_p3.config import Params, flatten, load_params, to_dict
 from autodrive_p3.data.sources import read_split
+from autodrive_p3.evaluation.reproduction import BENCH_METRICS
 from autodrive_p3.evaluation.run import (
     answer,
     generation_config,
@@ -45,6 +51,8 @@ from autodrive_p3.evaluation.run import (
 from autodrive_p3.evaluation.runtime import runtime_markdown
 from autodrive_p3.evaluation.scoring import read_cases_folder
 from autodrive_p3.policy.trained_mode import read_trained_mode, scored_modes
+from autodrive_p3.registry import is_registry_uri
+from autodrive_p3.registry import resolve_model as resolve_reference
 from autodrive_p3.tracking import start_run, write_metrics
 
 
@@ -58,6 +66,24 @@ def model_modes(params: Params, folders: dict[str, Path | None]) -> dict[str, li
         chain = [params.sft.mode] if params.sft.mode in cfg.modes else list(cfg.modes)
     out = {n: scored_modes(f, cfg.modes, "evaluate.modes", chain) for n, f in folders.items() if f is not None}
     return {n: out.get(n) or chain[:1] for n in folders}  # a baseline once: its answers ignore the mode
+
+
+def report_folder(entry: str) -> str:
+    """A policy's folder under reports/evaluate and its MLflow metric prefix: its entry (``<model>[@<mode>]``, in
+    MLflow ``<model>:<mode>``: its names may not hold ``@``); ``models:/X@a`` -> ``registry/X/a`` and ``models:/X/3``
+    -> ``registry/X/3``."""
+    if is_registry_uri(entry):
+        return "registry/" + entry.removeprefix("models:/").replace("@", "/")
+    return entry
+
+
+def headline(results: dict) -> dict:
+    """The DVC metrics of ``dvc metrics show``: per policy and benchmark, the reported metrics only (the paper's
+    L2 / collision averages, PDMS / EPDMS, perception, prediction, unparsable rate); all_metrics.json has all."""
+    return {
+        name: {b: {k: v[k] for k in BENCH_METRICS[b] if k in v} for b, v in per.items() if isinstance(v, dict)}
+        for name, per in results.items()
+    }
 
 
 def main(params: Params) -> dict[str, float]:
@@ -74,41 +100,54 @@ def main(params: Params) -> dict[str, float]:
     def answers(mode: str):  # the train answers a derived generation budget reads (detailed: the chains of thought)
         return lambda: [s for b in cfg.benchmarks for s in read_split(data, b, "train", mode)]
 
-    folders = dict(resolve_model(m, common.models_dir) for m in cfg.models)
+    references = {
+        m: resolve_reference(m, common.models_dir, params.tracking.uri) for m in cfg.models if is_registry_uri(m)
+    }
+    folders = {
+        m: references[m].path if m in references else resolve_model(m, common.models_dir)[1] for m in cfg.models
+    }
+    # a folder's name is its entry in evaluate.models (sft, grpo/p3, models:/X@champion, or a path as given)
     modes = model_modes(params, folders)  # a mismatched mode is refused here, before any model loads
     results: dict[str, dict[str, dict]] = {}
     runtime: list[dict] = []
-    logged = {"evaluate": to_dict(cfg), "common": to_dict(common)}
-    with start_run(params.tracking, "evaluate", logged) as tracker:
+    # the GRPO and reward params of the models it scores: MLflow's compare view lines sweep points up by them
+    logged = {"evaluate": to_dict(cfg), "common": to_dict(common), "grpo": to_dict(params.grpo)}
+    logged["rewards"] = to_dict(params.rewards)
+    # registry references: the version each alias names now is recorded on the run (p3.scored/<name>)
+    scored = {f"p3.scored/{r.name}": str(r.version) for r in references.values()}
+    with start_run(params.tracking, "evaluate", logged, scored) as tracker:
         for name, folder in folders.items():
+            trained_as = references[name].model if name in references else name  # the inputs it answers
             policy = None
             for k, mode in enumerate(modes[name]):
                 entry = name if k == 0 else f"{name}@{mode}"
                 t0 = time.perf_counter()
                 if policy is None:
-                    policy = make_policy(name, folder, params, train, answers=answers(mode), mode=mode)
+                    policy = make_policy(trained_as, folder, params, train, answers=answers(mode), mode=mode)
                 results[entry] = {}
                 if hasattr(policy, "cfg"):  # a model: the generation budget of this mode
                     policy.cfg = generation_config(cfg.generation, folder, answers(mode), mode)
                     results[entry]["max_new_tokens"] = policy.cfg.max_new_tokens
                     runtime.append({"model": name, "mode": mode})
-                history, _ = prompt_inputs(name, params)
+                history, _ = prompt_inputs(trained_as, params)
+                where = report_folder(entry)
                 for bench, samples in tests.items():
                     generations = answer(policy, samples, mode, history, f"{entry} {bench}")
                     occupancy = data / "p3" / "nuscenes" / "occupancy.parquet"
                     metrics, rows = score_benchmark(bench, samples, generations, policy.perceives, occupancy, cases)
-                    write_results(out_root / entry / bench, metrics, rows, predictions_path(out_root, entry, bench))
-                    logged_as = entry.replace("@", ":")  # MLflow metric names allow no "@"
-                    tracker.log_metrics(
-                        {f"{logged_as}/{bench}/{k}": v for k, v in metrics.items() if not math.isnan(v)}
-                    )
+                    write_results(out_root / where / bench, metrics, rows, predictions_path(out_root, where, bench))
+                    prefix = where.replace("@", ":")  # MLflow metric names allow no "@"
+                    tracker.log_metrics({f"{prefix}/{bench}/{k}": v for k, v in metrics.items() if not math.isnan(v)})
                     results[entry][bench] = json_safe(metrics)
                     if hasattr(policy, "cfg"):
                         runtime[-1][bench] = results[entry][bench]
                 results[entry]["seconds"] = time.perf_counter() - t0
-        write_metrics(out_root / "metrics.json", results)
+        # every sub-metric: an ordinary output; timings beside it (not hashed by DVC); the headline: DVC's metric
+        write_metrics(out_root / "all_metrics.json", results, timings_path=out_root / "timings.json")
+        write_metrics(out_root / "metrics.json", headline(results))
         (out_root / "runtime.md").write_text(runtime_markdown(runtime, cfg.benchmarks, cfg.generation.backend))
-        tracker.log_artifact(out_root / "metrics.json")
+        tracker.log_artifact(out_root / "all_metrics.json")
+        tracker.log_artifact(out_root / "timings.json")
         tracker.log_artifact(out_root / "runtime.md")
     return flatten(results)
 

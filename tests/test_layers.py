@@ -7,7 +7,7 @@ its own layer. Decided where DESIGN.md is silent (docs/architecture.md): ``boxes
 (atomic writes), ``openai_client`` (the HTTP client of OpenAI-compatible servers) and ``progress`` (progress bars)
 sit in the bottom layer;
 ``answer`` may name ``types.Sample`` (the renderer's argument); ``tracking`` and ``profiles`` (both only read
-config) sit beside world, data and metrics.
+config) sit beside world, data and metrics; ``registry`` (the model registry) sits there too, on ``tracking``'s store.
 
 Every import counts, also the ones inside functions: a lazy import is still a dependency.
 """
@@ -26,7 +26,7 @@ SRC = ROOT / "src" / "autodrive_p3"
 
 BOTTOM = {"types", "frames", "boxes", "atomic", "openai_client", "progress"}
 CONFIG = BOTTOM | {"answer", "config"}
-MIDDLE = CONFIG | {"world", "data", "metrics", "tracking", "profiles"}
+MIDDLE = CONFIG | {"world", "data", "metrics", "tracking", "profiles", "registry"}
 
 # package -> the packages it may import (besides itself)
 MAY_IMPORT: dict[str, set[str]] = {
@@ -43,6 +43,7 @@ MAY_IMPORT: dict[str, set[str]] = {
     "metrics": CONFIG,
     "tracking": CONFIG,
     "profiles": CONFIG,
+    "registry": CONFIG | {"tracking"},  # the model registry sits on the tracking store (docs/architecture.md)
     "rewards": MIDDLE,
     "policy": MIDDLE | {"rewards"},
     "training": MIDDLE | {"rewards", "policy"},

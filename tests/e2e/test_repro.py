@@ -86,6 +86,27 @@ def test_dvc_repro_runs_every_stage(repro):
     assert not [k for k in metrics if "@" in k]
     runtime = (repo / "reports/evaluate/runtime.md").read_text()
     assert "| sft | fast |" in runtime and "| grpo/p3 | fast |" in runtime and "| base | fast |" in runtime
+    assert {"register", "report"} <= set(stages)
+
+
+@pytest.mark.e2e
+def test_first_repro_registers_and_promotes(repro):
+    """Each evaluated model folder is a version per benchmark; the first run has no champion, so SFT is promoted."""
+    repo, run, first = repro
+    assert first.returncode == 0
+    decision = json.loads((repo / "reports/register/decision.json").read_text())
+    assert set(decision["registered_models"]) == {"autodrive-p3-nuscenes-fast", "autodrive-p3-navsim-fast"}
+    for name, entry in decision["registered_models"].items():
+        outcomes = {c["model"]: c["outcome"] for c in entry["candidates"]}
+        assert set(outcomes) == {"sft", "grpo/p3"}, name
+        assert outcomes["sft"] == "promoted", entry
+        assert entry["aliases"]["champion"] == "1"
+    paper = (repo / "reports/paper/README.md").read_text()
+    assert "## Table 1" in paper and "## Table 5" in paper and "not run" in paper  # ablations are on demand
+    assert {"kl.png", "reward_total.png"} <= {p.name for p in (repo / "reports/paper/figures").iterdir()}
+    listed = run(sys.executable, "-m", "autodrive_p3.cli", "registry", "list")
+    assert listed.returncode == 0, listed.stderr[-2000:]
+    assert "autodrive-p3-nuscenes-fast  aliases: " in listed.stdout and "@champion=1" in listed.stdout
 
 
 @pytest.mark.e2e
@@ -96,3 +117,28 @@ def test_second_repro_is_a_no_op(repro):
     second = run(sys.executable, "-m", "dvc", "repro")
     assert second.returncode == 0, second.stderr[-3000:]
     assert "Running stage" not in second.stdout, second.stdout[-3000:]
+    # the default pipeline is clean (timings live in untracked timings.json files, never in hashed metric files)
+    status = run(sys.executable, "-m", "dvc", "status", "dvc.yaml")
+    assert status.returncode == 0 and "up to date" in status.stdout, status.stdout[-3000:]
+
+
+@pytest.mark.e2e
+def test_dvc_metrics_show_is_readable(repro):
+    """Headline metrics per stage (evaluate's every sub-metric is reports/evaluate/all_metrics.json)."""
+    _, run, first = repro
+    assert first.returncode == 0
+    shown = run(sys.executable, "-m", "dvc", "metrics", "show", "--json")
+    assert shown.returncode == 0, shown.stderr[-2000:]
+
+    def leaves(d) -> int:
+        return sum(leaves(v) for v in d.values()) if isinstance(d, dict) else 1
+
+    files = json.loads(shown.stdout)[""]["data"]  # DVC 3.67: revision "" is the workspace
+    # the root pipeline's files (git also holds an earlier run's on-demand ablation metrics, ablations/dvc.yaml)
+    files = {k: v for k, v in files.items() if not k.startswith("reports/grpo/") or k.startswith("reports/grpo/p3/")}
+    assert "reports/register/metrics.json" in files and "reports/paper/metrics.json" in files
+    # evaluate's headline: at most 12 reported metrics per policy (its 65 sub-metrics each are in all_metrics.json)
+    evaluate = files["reports/evaluate/metrics.json"]["data"]
+    assert all(leaves(per) <= 12 for per in evaluate.values()), evaluate
+    assert leaves(files) < 300, leaves(files)  # measured 202 (it was about 775 with evaluate's full file)
+    assert not any("seconds" in json.dumps(v) for v in files.values())

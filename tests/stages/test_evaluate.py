@@ -40,7 +40,23 @@ def test_evaluate_stage(tmp_path, monkeypatch):
     preds = pq.read_table(tmp_path / "reports/evaluate/predictions/ego_mlp/navsim.parquet").to_pylist()
     assert len(preds) == 2 and all(r["parsed"] for r in preds) and "pdms_v1" in preds[0]
     per_model = json.loads((tmp_path / "reports/evaluate/base/nuscenes/metrics.json").read_text())
-    assert per_model == report["base"]["nuscenes"]
+    full = json.loads((tmp_path / "reports/evaluate/all_metrics.json").read_text())
+    assert per_model == full["base"]["nuscenes"] and "stp3/l2_3s" in per_model
+    # the DVC metric is the headline: reported metrics only, no timings (they would dirty dvc.lock on a rerun)
+    assert set(report["base"]["nuscenes"]) == {
+        "stp3/l2_avg",
+        "stp3/collision_avg",
+        "uniad/l2_avg",
+        "uniad/collision_avg",
+        "perception",
+        "prediction",
+        "unparsable_rate",
+    }
+    timings = json.loads((tmp_path / "reports/evaluate/timings.json").read_text())
+    assert "seconds" in timings["gt"] and "hz" in timings["gt"]["navsim"] and "seconds" not in full["gt"]
+    assert "hz" not in per_model and "hz" in json.loads(
+        (tmp_path / "reports/evaluate/base/nuscenes/timings.json").read_text()
+    )
     # the reproduction's per-sample values, read back from these outputs, average to the stage's figures exactly
     from autodrive_p3.evaluation.reproduction import collect_run
 
@@ -106,11 +122,14 @@ def test_evaluate_command_gives_the_stage_numbers(tmp_path, monkeypatch, capsys)
         for bench in ("nuscenes", "navsim"):
             out = tmp_path / "cli" / name / bench
             argv = ["evaluate", model, "--benchmark", bench, "--samples", f"data/p3/{bench}/samples.parquet"]
+            capsys.readouterr()  # what the stage printed
             assert cli([*argv, "--out", str(out)]) == 0
             printed = json.loads(capsys.readouterr().out)
             stage = json.loads((tmp_path / "reports/evaluate" / name / bench / "metrics.json").read_text())
             mine = json.loads((out / "metrics.json").read_text())
-            assert printed == mine
+            assert {k: v for k, v in printed.items() if k not in timing} == {
+                k: v for k, v in mine.items() if k not in timing
+            }
             assert {k: v for k, v in mine.items() if k not in timing} == {
                 k: v for k, v in stage.items() if k not in timing
             }, (model, bench)
@@ -130,7 +149,7 @@ def test_evaluate_command_gives_the_stage_numbers(tmp_path, monkeypatch, capsys)
 @pytest.mark.parametrize(
     ("model", "message"),
     [
-        ("models:/p3-policy@champion", "models:/p3-policy@champion: model registry URIs are not supported yet"),
+        ("models:/p3-policy@champion", "error: registered model 'p3-policy' not found (known: none)"),
         ("no-such-model", "no-such-model: not a model folder"),
     ],
 )
@@ -141,7 +160,8 @@ def test_evaluate_command_names_a_model_it_cannot_resolve(tmp_path, monkeypatch,
 
     argv = ["evaluate", model, "--benchmark", "nuscenes", "--samples", "data/p3/nuscenes/samples.parquet"]
     assert cli([*argv, "--out", "o"]) == 1
-    assert capsys.readouterr().err.startswith(f"error: {message}")
+    err = [line for line in capsys.readouterr().err.splitlines() if line.startswith("error")]
+    assert len(err) == 1 and err[0].startswith(message if message.startswith("error") else f"error: {message}")
 
 
 def test_models_are_scored_in_the_modes_they_were_trained_for(tmp_path, monkeypatch):
@@ -162,17 +182,18 @@ def test_models_are_scored_in_the_modes_they_were_trained_for(tmp_path, monkeypa
     folders = {"base": tmp_path / "models/base", "constant_velocity": None}
     assert evaluate.model_modes(params, folders) == {"base": ["fast", "detailed"], "constant_velocity": ["fast"]}
     evaluate.main(params)
-    report = json.loads((tmp_path / "reports/evaluate/metrics.json").read_text())
+    report = json.loads((tmp_path / "reports/evaluate/all_metrics.json").read_text())
+    clock = json.loads((tmp_path / "reports/evaluate/timings.json").read_text())  # wall clock, beside it
     assert set(report) == {"base", "base@detailed", "constant_velocity"}
+    assert set(json.loads((tmp_path / "reports/evaluate/metrics.json").read_text())) == set(report)  # the headline
     for entry in ("base", "base@detailed"):
-        assert {"latency_mean_s", "latency_p90_s", "hz", "new_tokens_mean", "stp3/l2_avg"} <= set(
-            report[entry]["nuscenes"]
-        )
+        assert {"new_tokens_mean", "stp3/l2_avg"} <= set(report[entry]["nuscenes"])
+        assert {"latency_mean_s", "latency_p90_s", "hz"} <= set(clock[entry]["nuscenes"])
     assert (tmp_path / "reports/evaluate/predictions/base@detailed/nuscenes.parquet").is_file()
     table = (tmp_path / "reports/evaluate/runtime.md").read_text()
     rows = [line for line in table.splitlines() if line.startswith("| base |")]
     assert [r.split(" | ")[1] for r in rows] == ["fast", "detailed"]
-    hz = report["base@detailed"]["nuscenes"]["hz"]
+    hz = clock["base@detailed"]["nuscenes"]["hz"]
     assert f"| {hz:.2f} |" in rows[1]  # generated from the stage's own metrics
     # a fast prompt to a model trained only in detailed mode is refused, naming the keys, before anything runs
     write_trained_mode(tmp_path / "models/base", ["detailed"], "sft.mode")

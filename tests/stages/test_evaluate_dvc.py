@@ -19,6 +19,8 @@ def test_checkout_restores_the_predictions(tmp_path):
     shutil.rmtree(repo / "reports" / "evaluate")  # the committed reference figures: look at what this run writes
     write_fixture(repo, n_train=2, n_test=2)
     write_eval_fixture(repo)
+    for bench in ("nuscenes", "navsim"):  # a dep of the stage (the detailed-mode budget); fast mode never reads it
+        shutil.copy(repo / f"data/p3/{bench}/samples.parquet", repo / f"data/p3/{bench}/cot.parquet")
     for model in ("base", "sft", "grpo/p3"):  # the stage's deps; the baselines below answer, no model loads
         (repo / "models" / model).mkdir(parents=True)
         (repo / "models" / model / "config.json").write_text("{}")
@@ -36,7 +38,13 @@ def test_checkout_restores_the_predictions(tmp_path):
         f"reports/evaluate/{m}/{b}/metrics.json" for m in ("constant_velocity", "gt") for b in ("nuscenes", "navsim")
     }
     dvc_own = {"reports/evaluate/.gitignore"}  # DVC keeps its cached output out of git
-    assert written == predictions | per_model | {"reports/evaluate/metrics.json"} | dvc_own
+    # wall-clock files (timings, the runtime table) are neither DVC outputs nor committed: git ignores them
+    clock = {p for p in written if p.endswith("timings.json") or p.endswith("runtime.md")}
+    assert {"reports/evaluate/timings.json", "reports/evaluate/runtime.md"} <= clock
+    ignored = run("git", "check-ignore", *sorted(clock))
+    assert set(ignored.stdout.split()) == clock, ignored.stdout
+    declared = {"reports/evaluate/metrics.json", "reports/evaluate/all_metrics.json"}
+    assert written == predictions | per_model | declared | dvc_own | clock
 
     before = {p: (repo / p).read_bytes() for p in predictions}
     for p in predictions:

@@ -7,8 +7,8 @@ scoring path of both callers (``scoring.score_answers`` + ``summary`` + the benc
 and the stage give the same numbers on the same inputs and generations.
 
 ``MODEL`` on the command line is resolved by :func:`resolve_model`, the one place that maps a name to a folder:
-a baseline name, a folder (a path, or a name under ``common.models_dir`` such as ``sft`` or ``grpo/p3``), and, once
-the model registry lands, ``models:/<name>@<alias>`` (refused with a clear message until then).
+a baseline name, a folder (a path, or a name under ``common.models_dir`` such as ``sft`` or ``grpo/p3``), or a
+registry reference ``models:/<name>@<alias>``.
 
 Example:
     >>> resolve_model("gt", "models")
@@ -43,20 +43,23 @@ from autodrive_p3.types import Sample
 REGISTRY_PREFIX = "models:/"
 
 
-def resolve_model(model: str, models_dir: str | Path) -> tuple[str, Path | None]:
+def resolve_model(model: str, models_dir: str | Path, tracking_uri: str | None = None) -> tuple[str, Path | None]:
     """``(name, folder)`` of a MODEL argument: ``(baseline, None)`` or a model folder and its name.
 
     The name is the folder relative to ``models_dir`` when it lies there (``grpo/no_history``: the GRPO variant
-    whose prompts it answers), else the path as given.
+    whose prompts it answers), else the path as given. A registry reference ``models:/<name>@<alias>`` (or
+    ``/<version>``) is downloaded once from the tracking store (:func:`autodrive_p3.registry.resolve_model`) and
+    named after the model it was registered from.
     """
     if model in BASELINES:
         return model, None
     if model.startswith(REGISTRY_PREFIX):
-        # The registry (P3-11) plugs in here: resolve the URI to a downloaded model folder and return it.
-        raise ValueError(
-            f"{model}: model registry URIs are not supported yet; give a model folder, a name under "
-            f"{models_dir}, or a baseline ({', '.join(BASELINES)})"
-        )
+        if tracking_uri is None:
+            raise ValueError(f"{model}: a registry reference needs the tracking store (tracking.uri)")
+        from autodrive_p3.registry import resolve_model as resolve_reference
+
+        ref = resolve_reference(model, models_dir, tracking_uri)
+        return ref.model, ref.path
     for folder in (Path(model), Path(models_dir) / model):
         if (folder / "config.json").is_file():
             try:
@@ -215,7 +218,7 @@ def evaluate_model(
     tests = tests[:max_samples] if max_samples > 0 else tests
     if not tests:
         raise ValueError(f"{samples_path}: no samples of split {split!r}")
-    name, folder = resolve_model(model, params.common.models_dir)
+    name, folder = resolve_model(model, params.common.models_dir, params.tracking.uri)
     train = {benchmark: [s for s in every if s.split == "train"]}
     if name == "ego_mlp" and not train[benchmark]:
         raise ValueError(f"{samples_path}: no train samples to fit ego_mlp on")
