@@ -103,7 +103,7 @@ def main(params: Params, variant: str | None = None) -> dict[str, float]:
     # Every setting is checked before a checkpoint is deleted or a step trained (a derived completion budget is
     # only known with the model's tokenizer; any positive stand-in checks the rest).
     section = "grpo.trainer" if variant == cfg.variant else f"grpo.trainer (+ grpo.variants.{variant}.trainer)"
-    checked_args(
+    args = checked_args(
         lambda: grpo_args(params, variant, ckpt, [1.0] * len(funcs), completion_budget=1),
         section,
         v["trainer"],
@@ -113,7 +113,8 @@ def main(params: Params, variant: str | None = None) -> dict[str, float]:
     # A checkpoint is resumed only if it was trained from the same inputs (a sweep point starts afresh).
     files = sorted((f.name, f.stat().st_size, f.stat().st_mtime_ns) for f in sft.glob("*.safetensors"))
     extra = {"variant": v, "rewards": to_dict(params.rewards), "mode": cfg.mode, "seed": common.seed, "sft": files}
-    resume = resume_point(ckpt, fingerprint(v["trainer"], train_samples, sft, extra))
+    with args.main_process_first(local=False, desc="checkpoint folder"):  # rank 0 resets it, the others follow
+        resume = resume_point(ckpt, fingerprint(v["trainer"], train_samples, sft, extra))
     main_process = int(os.environ.get("RANK", "0")) == 0
     logged = {"grpo": to_dict(cfg), "variant": variant, "resolved": v, "rewards": to_dict(params.rewards)}
     run = (
@@ -140,8 +141,9 @@ def main(params: Params, variant: str | None = None) -> dict[str, float]:
         if resume and before_file.is_file():
             before = json.loads(before_file.read_text())
         else:
-            before = _held_out(trainer, "before")
-            before_file.write_text(json.dumps(before))
+            before = _held_out(trainer, "before")  # every rank: evaluation is collective
+            if main_process:
+                before_file.write_text(json.dumps(before))
         train_or_restore(trainer, resume)  # resumed at max_steps: nothing more is trained
         after = _held_out(trainer, "after")
         # The whole curve: the trainer state restored from the checkpoint holds the steps before the resume.

@@ -59,7 +59,10 @@ def main(params: Params) -> dict[str, float]:
     model.train()
     main_process = int(os.environ.get("RANK", "0")) == 0
     extra = {"mode": cfg.mode, "seed": common.seed, "text_warmup": to_dict(cfg.text_warmup)}
-    resume = resume_point(ckpt, fingerprint(cfg.trainer, samples, base, extra))
+    # The main process resets or checks the checkpoint folder first; the other ranks then find its fingerprint
+    # (every rank at once raced: FileExistsError on models/sft-checkpoints under a two-machine launch).
+    with args.main_process_first(local=False, desc="checkpoint folder"):
+        resume = resume_point(ckpt, fingerprint(cfg.trainer, samples, base, extra))
 
     logged = {"sft": to_dict(cfg), "model": to_dict(params.model), "common": to_dict(common)}
     run = start_run(params.tracking, "sft", logged) if main_process else contextlib.nullcontext(NullTracker())

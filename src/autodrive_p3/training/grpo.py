@@ -45,6 +45,7 @@ from trl.trainer.utils import RepeatSampler
 from autodrive_p3.config import Params
 from autodrive_p3.data.prompts import messages, video_kwargs
 from autodrive_p3.training.resume import ExactResumeMixin
+from autodrive_p3.training.settings import process_group_settings
 
 
 class GRPODataError(ValueError):
@@ -461,7 +462,7 @@ def grpo_args(
         report_to=[],  # MLflow goes through autodrive_p3.tracking (CurveCallback)
         remove_unused_columns=False,  # the rewards read the Sample columns
         reward_weights=list(reward_weights),
-        **trainer,
+        **{**process_group_settings(), **trainer},  # a CUDA-less multi-process launch: gloo
     )
 
 

@@ -86,3 +86,35 @@ def checked_args(
         if rows < 1 or math.ceil(args.num_train_epochs * per_epoch) < 1:
             raise bad("num_train_epochs", f"gives 0 training steps over {rows} rows")
     return args
+
+
+def process_group_settings(env: dict[str, str] | None = None, cuda: bool | None = None) -> dict[str, Any]:
+    """TRL settings a multi-process launch on a machine without CUDA needs (``{}`` otherwise).
+
+    accelerate 1.16 counts the processes of a CUDA-less launch only when told which backend joins them: under
+    DeepSpeed (``ACCELERATE_USE_DEEPSPEED``, CPU accelerator) ``ddp_backend: gloo``, else ``use_cpu`` (DDP over
+    gloo). Without them every rank of a two-machine CPU launch trained alone (DeepSpeed: "train_batch_size is not
+    equal to micro_batch_per_gpu * gradient_acc_step * world_size 1 != 1 * 1 * 2"). params.yaml still wins.
+
+    Example:
+        >>> process_group_settings({"WORLD_SIZE": "2"}, cuda=False)
+        {'use_cpu': True}
+        >>> process_group_settings({"WORLD_SIZE": "2", "ACCELERATE_USE_DEEPSPEED": "true"}, cuda=False)
+        {'ddp_backend': 'gloo'}
+        >>> process_group_settings({"WORLD_SIZE": "1"}, cuda=False)  # one process, or CUDA: nothing to add
+        {}
+    """
+    import os
+
+    env = os.environ if env is None else env
+    if int(env.get("WORLD_SIZE", "1")) <= 1:
+        return {}
+    if cuda is None:
+        import torch
+
+        cuda = torch.cuda.is_available()
+    if cuda:
+        return {}
+    if env.get("ACCELERATE_USE_DEEPSPEED", "false").lower() == "true":
+        return {"ddp_backend": "gloo"}
+    return {"use_cpu": True}

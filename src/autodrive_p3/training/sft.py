@@ -37,6 +37,7 @@ from trl import SFTTrainer
 from autodrive_p3.answer import Mode, target_text
 from autodrive_p3.data.prompts import encode, messages
 from autodrive_p3.training.resume import ExactResumeMixin
+from autodrive_p3.training.settings import process_group_settings
 from autodrive_p3.types import Sample
 
 IGNORE = -100
@@ -265,7 +266,7 @@ def sft_args(trainer_cfg: dict[str, Any], output_dir: str | Path, seed: int):
         remove_unused_columns=False,  # the collator needs the raw sample columns
         dataset_kwargs={"skip_prepare_dataset": True},  # batches are built on the fly from frames
         report_to=[],  # curves go to our tracker (TrackerCallback), one MLflow run per stage
-        **trainer_cfg,
+        **{**process_group_settings(), **trainer_cfg},  # a CUDA-less multi-process launch: gloo
     )
 
 
