@@ -99,9 +99,10 @@ stages:
       - ${common.reports_dir}/base_model/metrics.json:
           cache: false
   sft:
-    cmd: python -m stages.sft
+    cmd: python -m autodrive_p3.launch stages.sft  # one process, or accelerate launch (params launch:)
     deps:
       - stages/sft.py
+      - src/autodrive_p3/launch.py
       - src/autodrive_p3/answer.py
       - src/autodrive_p3/atomic.py
       - src/autodrive_p3/config.py
@@ -126,6 +127,8 @@ stages:
     params:
       - common.seed
       - sft
+      - launch.num_processes  # the global batch: processes x per-device batch
+      - launch.config
       - build_data.command
     outs:
       - ${common.models_dir}/sft
@@ -210,9 +213,10 @@ stages:
       - reports/cot/metrics.json:
           cache: false
   grpo:  # the default variant (grpo.variant, P3-GRPO); the ablations are on demand in ablations/dvc.yaml
-    cmd: python -m stages.grpo
+    cmd: python -m autodrive_p3.launch stages.grpo  # one process, or accelerate launch (params launch:)
     deps:
       - stages/grpo.py
+      - src/autodrive_p3/launch.py
       - src/autodrive_p3/answer.py
       - src/autodrive_p3/atomic.py
       - src/autodrive_p3/boxes.py
@@ -241,6 +245,8 @@ stages:
       - rewards
       - evaluate.navsim_cases
       - grpo
+      - launch.num_processes  # the global batch: processes x per-device batch
+      - launch.config
     outs:
       - ${common.models_dir}/grpo/${grpo.variant}
       - ${common.models_dir}/grpo-checkpoints/${grpo.variant}:

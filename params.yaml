@@ -245,3 +245,11 @@ grpo:
     vllm_mode: server     # server: a separate vLLM process (infra/vllm); colocate: same process
     vllm_server_host: 127.0.0.1
     vllm_server_port: 8000
+
+launch:                   # how sft / grpo start (python -m autodrive_p3.launch; docs/multi-node.md); env P3_<KEY> wins
+  num_machines: 1         # nodes in the job (P3_NUM_MACHINES; the Slurm / Kubernetes templates set it)
+  machine_rank: 0         # this node's index, 0 = the main node (P3_MACHINE_RANK; per node)
+  main_process_ip: 127.0.0.1  # the main node's address: the rendezvous (P3_MAIN_PROCESS_IP)
+  main_process_port: 29500    # its rendezvous port (P3_MAIN_PROCESS_PORT)
+  num_processes: 1        # processes over all nodes (8 GPUs x N nodes); 1 + no config = one plain python process
+  config: ""              # accelerate config: infra/accelerate/zero2.yaml | zero3.yaml (DeepSpeed); "" = DDP

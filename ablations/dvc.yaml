@@ -8,9 +8,10 @@ stages:
     foreach: ${grpo.ablations}
     do:
       wdir: ..
-      cmd: python -m stages.grpo ${item}
+      cmd: python -m autodrive_p3.launch stages.grpo ${item}
       deps:
         - stages/grpo.py
+        - src/autodrive_p3/launch.py
         - src/autodrive_p3/answer.py
         - src/autodrive_p3/atomic.py
         - src/autodrive_p3/boxes.py
@@ -39,6 +40,8 @@ stages:
         - rewards
         - evaluate.navsim_cases
         - grpo
+        - launch.num_processes  # the global batch: processes x per-device batch
+        - launch.config
       outs:
         - ${common.models_dir}/grpo/${item}
         - ${common.models_dir}/grpo-checkpoints/${item}:

@@ -16,7 +16,7 @@ Writes: ${common.models_dir}/grpo/<variant>/, ${common.models_dir}/grpo-checkpoi
 Run:    python -m stages.grpo [variant]          (default: grpo.variant; CPU, HF rollouts)
         dvc repro grpo                           (the default variant)
         dvc repro ablations/dvc.yaml:grpo@no_kl  (one ablation; docs/grpo.md lists them all)
-        accelerate launch --config_file infra/accelerate/zero2.yaml -m stages.grpo p3   (paper scale)
+        python -m autodrive_p3.launch stages.grpo p3   (the dvc.yaml cmd; accelerate launch at paper scale)
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ import time
 from pathlib import Path
 
 from datasets import Dataset
+from transformers.integrations.deepspeed import is_deepspeed_zero3_enabled
 
 from autodrive_p3.config import Params, load_params, to_dict
 from autodrive_p3.tracking import NullTracker, start_run, write_metrics
@@ -63,10 +64,10 @@ def _metric_cases(params: Params) -> dict[str, dict] | None:
     return read_cases_folder(Path(params.common.data_dir) / params.evaluate.navsim_cases)  # what evaluation scores
 
 
-def _held_out(trainer, prefix: str) -> dict[str, float]:
+def _held_out(trainer, prefix: str, logs: dict | None = None) -> dict[str, float]:
     if trainer.eval_dataset is None:
         return {}
-    logs = trainer.evaluate()
+    logs = trainer.evaluate() if logs is None else logs
     out = {f"{prefix}/reward": logs["eval_reward"]}
     out.update(
         {
@@ -138,13 +139,20 @@ def main(params: Params, variant: str | None = None) -> dict[str, float]:
             budget_samples=_samples(params, "train", 0),  # the whole train split sets a derived completion budget
         )
         before_file = ckpt / "held_out_before.json"  # measured once per fingerprint, kept across resumes
-        if resume and before_file.is_file():
-            before = json.loads(before_file.read_text())
-        else:
+        # DeepSpeed ZeRO-1/2 evaluates only inside training ("ZeRO inference only makes sense with ZeRO Stage 3"
+        # before it): there the trainer's evaluation at step 0 (eval_on_start) is the "before".
+        in_training = trainer.is_deepspeed_enabled and not is_deepspeed_zero3_enabled()
+        before = json.loads(before_file.read_text()) if resume and before_file.is_file() else None
+        if before is None and in_training and trainer.eval_dataset is not None:
+            trainer.args.eval_on_start = True
+        elif before is None:
             before = _held_out(trainer, "before")  # every rank: evaluation is collective
-            if main_process:
-                before_file.write_text(json.dumps(before))
         train_or_restore(trainer, resume)  # resumed at max_steps: nothing more is trained
+        if before is None:
+            first = next(e for e in log_history(trainer) if "eval_reward" in e)
+            before = _held_out(trainer, "before", first)
+        if main_process:
+            before_file.write_text(json.dumps(before))
         after = _held_out(trainer, "after")
         # The whole curve: the trainer state restored from the checkpoint holds the steps before the resume.
         rows, detector = [], CollapseDetector(cfg.collapse_kl, cfg.collapse_drop)  # replayed over the whole run

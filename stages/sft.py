@@ -9,7 +9,8 @@ curves, the final folder as the run's ``model`` artifact and (``sft.register``) 
 Reads:  ${common.models_dir}/base, ${common.data_dir}/p3/<source>/samples.parquet (cot.parquet in detailed mode)
 Writes: ${common.models_dir}/sft/, ${common.models_dir}/sft-checkpoints/, reports/sft/{metrics.json,curve.csv}
 Run:    python -m stages.sft                     (CPU, one process)
-        accelerate launch --config_file infra/accelerate/zero2.yaml -m stages.sft   (paper scale, 8 GPUs)
+        python -m autodrive_p3.launch stages.sft  (the dvc.yaml cmd: params launch: -> accelerate launch +
+                                                 DeepSpeed at paper scale; docs/multi-node.md)
 """
 
 from __future__ import annotations

@@ -41,6 +41,7 @@ MAY_IMPORT: dict[str, set[str]] = {
     "metrics": CONFIG,
     "tracking": CONFIG,
     "profiles": CONFIG,
+    "launch": CONFIG,  # starts a training stage: params.yaml's launch section only
     "rewards": MIDDLE,
     "policy": MIDDLE | {"rewards"},
     "training": MIDDLE | {"rewards", "policy"},
@@ -181,13 +182,13 @@ def test_dvc_yaml_files_exist():
 
 @pytest.mark.parametrize(("stage", "body"), dvc_stages(), ids=[s for s, _ in dvc_stages()])
 def test_stage_deps_cover_its_library_code(stage, body):
-    module = re.search(r"python -m (stages\.\w+)", body["cmd"]).group(1)
-    stage_file = ROOT / (module.replace(".", "/") + ".py")
+    # python -m stages.<name>, or python -m autodrive_p3.launch stages.<name> (the launcher's code runs too)
+    launched = re.search(r"python -m (autodrive_p3\.launch )?(stages\.\w+)", body["cmd"])
+    stage_file = ROOT / (launched.group(2).replace(".", "/") + ".py")
+    roots = stage_imports(stage_file) | ({"autodrive_p3.launch"} if launched.group(1) else set())
     deps = [d.rstrip("/") for d in body.get("deps", []) if isinstance(d, str) and d.startswith("src/")]
     needed = sorted(
-        MODULES[m].relative_to(ROOT).as_posix()
-        for m in closure(stage_imports(stage_file))
-        if not is_empty_package(MODULES[m])
+        MODULES[m].relative_to(ROOT).as_posix() for m in closure(roots) if not is_empty_package(MODULES[m])
     )
     missing = [f for f in needed if not any(f == d or f.startswith(d + "/") for d in deps)]
     assert not missing, f"{stage}: deps miss library files the stage runs: {missing}"

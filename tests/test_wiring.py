@@ -67,8 +67,8 @@ def test_interpolations_in_dvc_yaml_resolve():
 def test_every_cmd_module_exists_and_has_main():
     for name, stage in _dvc_stages().items():
         for body in _expand(stage):
-            m = re.search(r"python -m (stages\.\w+)", body["cmd"])
-            assert m, f"dvc.yaml stage {name}: cmd should be `python -m stages.<name>`"
+            m = re.search(r"python -m (?:autodrive_p3\.launch )?(stages\.\w+)", body["cmd"])
+            assert m, f"dvc.yaml stage {name}: cmd should be `python -m [autodrive_p3.launch] stages.<name>`"
             module = importlib.import_module(m.group(1))
             assert callable(getattr(module, "main", None)), f"{m.group(1)} has no main()"
             src = Path(module.__file__).relative_to(ROOT).as_posix()

@@ -527,6 +527,34 @@ class CotConfig:
 
 
 @dataclass(frozen=True)
+class LaunchConfig:
+    """How the training stages start (``python -m autodrive_p3.launch``); ``P3_<KEY>`` in the environment wins.
+
+    One process on one machine without an accelerate config is a plain ``python -m stages.<name>``; anything else
+    goes through ``accelerate launch`` with these values (``num_processes`` counts every machine's processes).
+    """
+
+    num_machines: int = 1
+    machine_rank: int = 0
+    main_process_ip: str = "127.0.0.1"
+    main_process_port: int = 29500
+    num_processes: int = 1
+    config: str = ""  # an accelerate config file: infra/accelerate/zero2.yaml / zero3.yaml (DeepSpeed); "" = DDP
+
+    def __post_init__(self) -> None:
+        if self.num_machines < 1 or self.num_processes < self.num_machines:
+            raise ValueError(
+                f"num_processes ({self.num_processes}) must be >= num_machines ({self.num_machines}) >= 1"
+            )
+        if self.num_processes % self.num_machines:
+            raise ValueError(
+                f"num_processes {self.num_processes} is not a multiple of num_machines {self.num_machines}"
+            )
+        if not 0 <= self.machine_rank < self.num_machines:
+            raise ValueError(f"machine_rank {self.machine_rank} is outside 0..{self.num_machines - 1}")
+
+
+@dataclass(frozen=True)
 class Params:
     """The whole of params.yaml."""
 
@@ -543,6 +571,7 @@ class Params:
     evaluate: EvaluateConfig
     cot: CotConfig
     grpo: GRPOConfig
+    launch: LaunchConfig = LaunchConfig()  # how training stages start (one process / accelerate + DeepSpeed)
     # Stage sections are added here as stages land; params.yaml and this class must agree key for key.
 
 
