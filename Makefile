@@ -20,7 +20,8 @@ export PREFECT_HOME ?= $(CURDIR)/.prefect
 # dvc.yaml stage commands say `python -m stages.<name>`: that must be the venv's python.
 export PATH := $(CURDIR)/$(BIN):$(PATH)
 
-.PHONY: setup repro test test-all test-gpu quality format bench mutate mlflow-ui prefect-ui clean
+.PHONY: setup repro test test-all test-gpu test-distributed quality format bench mutate mlflow-ui prefect-ui \
+	prefect-deploy prefect-worker clean
 
 setup: $(STAMP)
 
@@ -42,6 +43,10 @@ test-all: setup
 
 test-gpu: setup
 	$(BIN)/python -m pytest -q -m gpu
+
+# The two-"node" launches on 127.0.0.1 (gloo; DDP, DeepSpeed ZeRO-2 / ZeRO-3) and the Prefect worker runs.
+test-distributed: setup
+	$(BIN)/python -m pytest -q -m distributed
 
 quality: setup
 	$(BIN)/ruff check src stages flows tests benchmarks
@@ -67,8 +72,33 @@ mutate: setup
 mlflow-ui: setup
 	$(BIN)/mlflow ui --host 127.0.0.1 --port 5000 --workers 1 --backend-store-uri "$$($(BIN)/python -m autodrive_p3.tracking)"
 
+# Prefect: one server address for the UI, the API clients, the deployments and the workers. The UI's own API
+# address is derived from it, so a server on another port (make prefect-ui PREFECT_PORT=4300) is reachable.
+PREFECT_HOST ?= 127.0.0.1
+PREFECT_PORT ?= 4200
+PREFECT_URL = http://$(PREFECT_HOST):$(PREFECT_PORT)/api
+PREFECT_ENV = PREFECT_API_URL=$(PREFECT_URL) PREFECT_UI_API_URL=$(PREFECT_URL) \
+	PREFECT_SERVER_API_HOST=$(PREFECT_HOST) PREFECT_SERVER_API_PORT=$(PREFECT_PORT)
+# The gpu pool's base job template: kubernetes (an Indexed Job) or slurm (a process worker on a login node that
+# submits sbatch); the checkout the cluster's jobs run in (the shared volume).
+GPU_POOL_TYPE ?= kubernetes
+P3_GPU_REPO_DIR ?= /workspace/autodrive-p3
+POOL ?= local
+
 prefect-ui: setup
-	$(BIN)/prefect server start --host 127.0.0.1 --port 4200
+	$(PREFECT_ENV) $(BIN)/prefect server start --host $(PREFECT_HOST) --port $(PREFECT_PORT)
+
+# Work pools `local` and `gpu`, then every deployment of prefect.yaml (the server of `make prefect-ui`).
+prefect-deploy: setup
+	$(PREFECT_ENV) $(BIN)/prefect work-pool create local --type process \
+		--base-job-template infra/prefect/local.json --overwrite
+	$(PREFECT_ENV) $(BIN)/prefect work-pool create gpu --type $(if $(filter slurm,$(GPU_POOL_TYPE)),process,kubernetes) \
+		--base-job-template infra/prefect/gpu-$(GPU_POOL_TYPE).json --overwrite
+	$(PREFECT_ENV) P3_REPO_DIR=$(CURDIR) P3_GPU_REPO_DIR=$(P3_GPU_REPO_DIR) $(BIN)/prefect --no-prompt deploy --all
+
+# A worker for one pool (POOL=gpu on a Slurm login node; the Kubernetes worker needs prefect-kubernetes).
+prefect-worker: setup
+	$(PREFECT_ENV) $(BIN)/prefect worker start --pool $(POOL)
 
 clean:
 	rm -rf .pytest_cache .ruff_cache mutants
