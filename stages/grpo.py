@@ -30,7 +30,6 @@ import time
 from pathlib import Path
 
 from datasets import Dataset
-from transformers.integrations.deepspeed import is_deepspeed_zero3_enabled
 
 from autodrive_p3.config import Params, load_params, to_dict
 from autodrive_p3.tracking import NullTracker, start_run, write_metrics
@@ -139,9 +138,11 @@ def main(params: Params, variant: str | None = None) -> dict[str, float]:
             budget_samples=_samples(params, "train", 0),  # the whole train split sets a derived completion budget
         )
         before_file = ckpt / "held_out_before.json"  # measured once per fingerprint, kept across resumes
-        # DeepSpeed ZeRO-1/2 evaluates only inside training ("ZeRO inference only makes sense with ZeRO Stage 3"
-        # before it): there the trainer's evaluation at step 0 (eval_on_start) is the "before".
-        in_training = trainer.is_deepspeed_enabled and not is_deepspeed_zero3_enabled()
+        # Under DeepSpeed the held-out reward is measured inside training: before it, ZeRO-1/2 refuse ("ZeRO
+        # inference only makes sense with ZeRO Stage 3") and ZeRO-3 builds an engine without an optimizer that
+        # the training step then fails on ('NoneType' object has no attribute 'backward'). There the trainer's
+        # step-0 evaluation (eval_on_start) is the "before".
+        in_training = trainer.is_deepspeed_enabled
         before = json.loads(before_file.read_text()) if resume and before_file.is_file() else None
         if before is None and in_training and trainer.eval_dataset is not None:
             trainer.args.eval_on_start = True

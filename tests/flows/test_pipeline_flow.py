@@ -65,3 +65,28 @@ def test_flaky_stage_is_retried(harness, dvc_repo):
     )
     assert pipeline(stages=["flaky"], root=str(dvc_repo), retries=1, retry_delay_s=0) == ["flaky"]
     assert (dvc_repo / "ok.txt").exists() and (dvc_repo / "tried").exists()
+
+
+def test_stage_flow_passes_the_node_layout_to_the_launch(harness, dvc_repo, monkeypatch):
+    from flows.pipeline import stage
+
+    monkeypatch.delenv("P3_MAIN_PROCESS_IP", raising=False)
+    (dvc_repo / "dump.py").write_text(
+        "import os, json\n"
+        "json.dump({k: v for k, v in os.environ.items() if k.startswith('P3_')}, open('env.json', 'w'))\n"
+    )
+    (dvc_repo / "dvc.yaml").write_text(f"stages:\n  train:\n    cmd: {sys.executable} dump.py\n")
+    assert stage("train", nodes=2, processes_per_node=3, root=str(dvc_repo), retries=0) == ["train"]
+    env = __import__("json").loads((dvc_repo / "env.json").read_text())
+    # two nodes, no scheduler placing them: both on this host (127.0.0.1), 2 x 3 processes in all
+    assert env == {"P3_NUM_MACHINES": "2", "P3_NUM_PROCESSES": "6", "P3_NODES_HERE": "1"}
+
+
+def test_stage_output_is_in_the_task_log(harness, dvc_repo, caplog):
+    # stderr too (the trainer's progress and warnings), line by line as the stage writes it
+    (dvc_repo / "talk.py").write_text("import sys\nprint('to stdout')\nprint('to stderr', file=sys.stderr)\n")
+    (dvc_repo / "dvc.yaml").write_text(f"stages:\n  talk:\n    cmd: {sys.executable} talk.py\n")
+    with caplog.at_level("INFO"):
+        pipeline(stages=["talk"], root=str(dvc_repo), retries=0)
+    messages = [r.getMessage() for r in caplog.records]
+    assert "to stdout" in messages and "to stderr" in messages
