@@ -77,7 +77,8 @@ def _dvc_project(root: Path) -> None:
         subprocess.run(cmd, cwd=root, check=True, capture_output=True)
 
 
-def test_a_worker_runs_the_two_node_stage_and_a_killed_rank_is_retried(server, base, tmp_path):  # noqa: F811
+@pytest.mark.parametrize("config", ["", "infra/accelerate/zero3.yaml"], ids=["ddp", "zero3"])
+def test_a_worker_runs_the_two_node_stage_and_a_killed_rank_is_retried(config, server, base, tmp_path):  # noqa: F811
     port, env = server
     deploy = subprocess.run(
         ["make", "--no-print-directory", "prefect-deploy", f"PREFECT_PORT={port}"], cwd=ROOT, env=env,
@@ -96,6 +97,7 @@ def test_a_worker_runs_the_two_node_stage_and_a_killed_rank_is_retried(server, b
         "OMP_NUM_THREADS": "1",
         "MLFLOW_TRACKING_URI": f"sqlite:///{root}/mlflow.db",
         "P3_MAIN_PROCESS_PORT": str(_free_port()),
+        "P3_CONFIG": config,  # DDP, or DeepSpeed ZeRO-3 (its resume reads the ranks' optimizer shards)
     }
     worker = subprocess.Popen(
         [BIN / "prefect", "worker", "start", "--pool", "local"], env=stage_env, cwd=ROOT,
