@@ -17,7 +17,7 @@ Writes: ${common.models_dir}/grpo/<variant>/ (p3_mode.json), ${common.models_dir
 Run:    python -m stages.grpo [variant]          (default: grpo.variant; CPU, HF rollouts)
         dvc repro grpo                           (the default variant)
         dvc repro ablations/dvc.yaml:grpo@no_kl  (one ablation; docs/grpo.md lists them all)
-        accelerate launch --config_file infra/accelerate/zero2.yaml -m stages.grpo p3   (paper scale)
+        python -m autodrive_p3.launch stages.grpo p3   (the dvc.yaml cmd; accelerate launch at paper scale)
 """
 
 from __future__ import annotations
@@ -66,10 +66,10 @@ def _metric_cases(params: Params) -> dict[str, dict] | None:
     return read_cases_folder(Path(params.common.data_dir) / params.evaluate.navsim_cases)  # what evaluation scores
 
 
-def _held_out(trainer, prefix: str) -> dict[str, float]:
+def _held_out(trainer, prefix: str, logs: dict | None = None) -> dict[str, float]:
     if trainer.eval_dataset is None:
         return {}
-    logs = trainer.evaluate()
+    logs = trainer.evaluate() if logs is None else logs
     out = {f"{prefix}/reward": logs["eval_reward"]}
     out.update(
         {
@@ -110,7 +110,7 @@ def main(params: Params, variant: str | None = None) -> dict[str, float]:
     # Every setting is checked before a checkpoint is deleted or a step trained (a derived completion budget is
     # only known with the model's tokenizer; any positive stand-in checks the rest).
     section = "grpo.trainer" if variant == cfg.variant else f"grpo.trainer (+ grpo.variants.{variant}.trainer)"
-    checked_args(
+    args = checked_args(
         lambda: grpo_args(params, variant, ckpt, [1.0] * len(funcs), completion_budget=1),
         section,
         v.trainer,
@@ -127,7 +127,8 @@ def main(params: Params, variant: str | None = None) -> dict[str, float]:
         "seed": common.seed,
         "sft": files,
     }
-    resume = resume_point(ckpt, fingerprint(v.trainer, train_samples, sft, extra))
+    with args.main_process_first(local=False, desc="checkpoint folder"):  # rank 0 resets it, the others follow
+        resume = resume_point(ckpt, fingerprint(v.trainer, train_samples, sft, extra))
     main_process = int(os.environ.get("RANK", "0")) == 0
     logged = {"grpo": to_dict(cfg), "variant": variant, "resolved": resolved, "rewards": to_dict(params.rewards)}
     run = (
@@ -151,12 +152,22 @@ def main(params: Params, variant: str | None = None) -> dict[str, float]:
             budget_samples=_samples(params, "train", 0),  # the whole train split sets a derived completion budget
         )
         before_file = ckpt / "held_out_before.json"  # measured once per fingerprint, kept across resumes
-        if resume and before_file.is_file():
-            before = json.loads(before_file.read_text())
-        else:
-            before = _held_out(trainer, "before")
-            before_file.write_text(json.dumps(before))
+        # Under DeepSpeed the held-out reward is measured inside training: before it, ZeRO-1/2 refuse ("ZeRO
+        # inference only makes sense with ZeRO Stage 3") and ZeRO-3 builds an engine without an optimizer that
+        # the training step then fails on ('NoneType' object has no attribute 'backward'). There the trainer's
+        # step-0 evaluation (eval_on_start) is the "before".
+        in_training = trainer.is_deepspeed_enabled
+        before = json.loads(before_file.read_text()) if resume and before_file.is_file() else None
+        if before is None and in_training and trainer.eval_dataset is not None:
+            trainer.args.eval_on_start = True
+        elif before is None:
+            before = _held_out(trainer, "before")  # every rank: evaluation is collective
         train_or_restore(trainer, resume)  # resumed at max_steps: nothing more is trained
+        if before is None:
+            first = next(e for e in log_history(trainer) if "eval_reward" in e)
+            before = _held_out(trainer, "before", first)
+        if main_process:
+            before_file.write_text(json.dumps(before))
         after = _held_out(trainer, "after")
         # The whole curve: the trainer state restored from the checkpoint holds the steps before the resume.
         rows, detector = [], CollapseDetector(cfg.collapse_kl, cfg.collapse_drop)  # replayed over the whole run

@@ -10,7 +10,8 @@ Reads:  ${common.models_dir}/base, ${common.data_dir}/p3/<source>/samples.parque
 Writes: ${common.models_dir}/sft/ (p3_mode.json: sft.mode), ${common.models_dir}/sft-checkpoints/,
         reports/sft/{metrics.json,curve.csv}
 Run:    python -m stages.sft                     (CPU, one process)
-        accelerate launch --config_file infra/accelerate/zero2.yaml -m stages.sft   (paper scale, 8 GPUs)
+        python -m autodrive_p3.launch stages.sft  (the dvc.yaml cmd: params launch: -> accelerate launch +
+                                                 DeepSpeed at paper scale; docs/multi-node.md)
 """
 
 from __future__ import annotations
@@ -60,7 +61,10 @@ def main(params: Params) -> dict[str, float]:
     model.train()
     main_process = int(os.environ.get("RANK", "0")) == 0
     extra = {"mode": cfg.mode, "seed": common.seed, "text_warmup": to_dict(cfg.text_warmup)}
-    resume = resume_point(ckpt, fingerprint(cfg.trainer, samples, base, extra))
+    # The main process resets or checks the checkpoint folder first; the other ranks then find its fingerprint
+    # (every rank at once raced: FileExistsError on models/sft-checkpoints under a two-machine launch).
+    with args.main_process_first(local=False, desc="checkpoint folder"):
+        resume = resume_point(ckpt, fingerprint(cfg.trainer, samples, base, extra))
 
     logged = {"sft": to_dict(cfg), "model": to_dict(params.model), "common": to_dict(common)}
     run = start_run(params.tracking, "sft", logged) if main_process else contextlib.nullcontext(NullTracker())
