@@ -29,7 +29,9 @@ def make_sample(i: int = 0, source: str = "nuscenes", frames_dir: Path | None = 
     frame = f"frames/{source}_{i}.jpg"
     if frames_dir is not None:
         (frames_dir / "frames").mkdir(parents=True, exist_ok=True)
-        Image.new("RGB", size, (i % 255, 80, 120)).save(frames_dir / frame)
+        # colours 40 apart: JPEG wrote (0, 80, 120) and (1, 80, 120) as the same bytes, so two samples shared one
+        # perception prompt and the teacher's cache answered the second whenever the first had finished (a flake)
+        Image.new("RGB", size, (i * 40 % 255, 80, 120)).save(frames_dir / frame)
     return Sample(
         sample_id=f"{source}-{i}",
         source=source,
