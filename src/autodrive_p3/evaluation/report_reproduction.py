@@ -63,6 +63,10 @@ def markdown(summary: dict, checks: list[dict], command: str) -> str:
         "every recipe choice was made on the validation split.",
         "",
     ]
+    for policy, ran in summary.get("partial", {}).items():
+        lines.append(f"- `{policy}` ran for seeds {ran} only (not run for the others): its cells are over those.")
+    if summary.get("partial"):
+        lines.append("")
     for bench, metrics in BENCH_METRICS.items():
         lines += [f"## {bench}", "", "| policy | " + " | ".join(metrics) + " |", "|---" * (len(metrics) + 1) + "|"]
         for policy, benches in summary["policies"].items():

@@ -186,23 +186,30 @@ def summarize(runs: dict[int, dict[str, dict]], n_boot: int = 10_000) -> dict:
     ``metrics`` is the run's ``reports/evaluate/metrics.json`` (the stage's aggregates: what ``per_seed`` lists),
     ``rows`` the run's :func:`collect_run` output (per-sample values: what the paired differences resample).
     The policies are ``sft`` and ``grpo/p3`` (and the baselines) from each seed's ``p3`` run, ``grpo/<v>`` from the
-    ``<v>`` run. Every seed is kept; a policy missing from a seed is an error, never a silent drop.
+    ``<v>`` run. Every seed is kept; ``sft`` / ``grpo/p3`` missing from a seed is an error, never a silent drop; an
+    ablation run for some seeds only is summarized over those and listed under ``"partial"`` (policy -> its seeds;
+    its paired differences pair those seeds only).
     """
     seeds = sorted(runs)
     where: dict[str, str] = {"sft": "p3", "grpo/p3": "p3", **{b: "p3" for b in BASELINES}}
     for variant in sorted({v for s in seeds for v in runs[s]} - {"p3"}):
         where[f"grpo/{variant}"] = variant
     policies: dict[str, dict] = {}
+    partial: dict[str, list[int]] = {}  # an ablation run for some seeds only: summarized over those, and said so
+    ran: dict[str, list[int]] = {}
     for policy, variant in where.items():
-        if not all(variant in runs[s] and policy in runs[s][variant]["metrics"] for s in seeds):
+        ran[policy] = [s for s in seeds if variant in runs[s] and policy in runs[s][variant]["metrics"]]
+        if ran[policy] != seeds:
             if policy in BASELINES:
                 continue
-            raise ValueError(f"{policy}: not evaluated in every seed's {variant} run (seeds {seeds})")
+            if variant == "p3" or not ran[policy]:
+                raise ValueError(f"{policy}: not evaluated in every seed's {variant} run (seeds {seeds})")
+            partial[policy] = ran[policy]
         policies[policy] = {}
         for bench, names in BENCH_METRICS.items():
-            if bench not in runs[seeds[0]][variant]["metrics"][policy]:
+            if bench not in runs[ran[policy][0]][variant]["metrics"][policy]:
                 continue
-            per = [runs[s][variant]["metrics"][policy][bench] for s in seeds]
+            per = [runs[s][variant]["metrics"][policy][bench] for s in ran[policy]]
             policies[policy][bench] = {
                 m: over_seeds([math.nan if p.get(m) is None else p[m] for p in per]) for m in names if m in per[0]
             }
@@ -213,7 +220,7 @@ def summarize(runs: dict[int, dict[str, dict]], n_boot: int = 10_000) -> dict:
         paired[label] = {}
         for bench, names in BENCH_METRICS.items():
             pairs = []  # per seed: both policies' rows on the same samples, in one order
-            for s in seeds:
+            for s in (x for x in seeds if x in ran[a] and x in ran[b]):
                 ra = _rows(runs[s][where[a]]["rows"], a, bench)
                 rb = _rows(runs[s][where[b]]["rows"], b, bench)
                 if set(ra) != set(rb):
@@ -230,7 +237,10 @@ def summarize(runs: dict[int, dict[str, dict]], n_boot: int = 10_000) -> dict:
                     res[m] = paired_bootstrap(xa, xb, n_boot=n_boot)
             if res:
                 paired[label][bench] = res
-    return {"seeds": seeds, "policies": policies, "paired": paired}
+    out = {"seeds": seeds, "policies": policies, "paired": paired}
+    if partial:
+        out["partial"] = partial
+    return out
 
 
 def _rows(rows: list[dict], model: str, bench: str) -> dict[str, dict]:

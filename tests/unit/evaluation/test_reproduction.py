@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from autodrive_p3.evaluation.report_reproduction import write_report
+from autodrive_p3.evaluation.report_reproduction import markdown, write_report
 from autodrive_p3.evaluation.reproduction import goals, over_seeds, paired_bootstrap, summarize
 
 
@@ -84,11 +84,21 @@ def test_summary_has_every_policy_seed_and_paired_difference():
     assert s["paired"]["p3-planning_only"]["navsim"]["pdms_v1"]["mean"] == pytest.approx(0.005)
 
 
-def test_summary_refuses_a_policy_missing_from_a_seed():
+def test_summary_refuses_a_core_policy_missing_from_a_seed_and_names_a_partial_ablation():
     runs = _runs()
-    del runs[2]["planning_only"]
-    with pytest.raises(ValueError, match="grpo/planning_only"):
+    del runs[2]["p3"]["metrics"]["grpo/p3"]
+    with pytest.raises(ValueError, match="grpo/p3"):
         summarize(runs, n_boot=10)
+    runs = _runs()
+    del runs[2]["planning_only"]  # an ablation not run for seed 2: summarized over seeds 0 and 1, and said so
+    summary = summarize(runs, n_boot=10)
+    assert summary["partial"] == {"grpo/planning_only": [0, 1]}
+    cell = summary["policies"]["grpo/planning_only"]["nuscenes"]["stp3/l2_avg"]
+    assert len(cell["per_seed"]) == 2
+    assert "p3-planning_only" in summary["paired"]  # paired over the seeds both ran
+    assert "partial" not in summarize(_runs(), n_boot=10)
+    text = markdown(summary, [], "cmd")
+    assert "`grpo/planning_only` ran for seeds [0, 1] only" in text
 
 
 def test_goals_report_met_missed_and_not_measured():
