@@ -149,7 +149,9 @@ def readme_block(summary: dict, command: str) -> str:
         "|---" * (len(cols) + 1) + "|",
     ]
     for policy, benches in summary["policies"].items():
-        lines.append(f"| {policy} | " + " | ".join(_cell(benches.get(b, {}).get(m)) for b, m in cols) + " |")
+        ran = summary.get("partial", {}).get(policy)
+        name = policy if ran is None else f"{policy} (seeds {ran} only)"
+        lines.append(f"| {name} | " + " | ".join(_cell(benches.get(b, {}).get(m)) for b, m in cols) + " |")
     missed = [c["goal"] for c in summary.get("goals", []) if c["met"] is False]
     lines += ["", f"Goals missed: {len(missed)} of {len(summary.get('goals', []))}" + (": " if missed else "")]
     lines += [f"- {g}" for g in missed]

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from autodrive_p3.evaluation.report_reproduction import markdown, write_report
+from autodrive_p3.evaluation.report_reproduction import markdown, readme_block, write_report
 from autodrive_p3.evaluation.reproduction import goals, over_seeds, paired_bootstrap, summarize
 
 
@@ -99,6 +99,7 @@ def test_summary_refuses_a_core_policy_missing_from_a_seed_and_names_a_partial_a
     assert "partial" not in summarize(_runs(), n_boot=10)
     text = markdown(summary, [], "cmd")
     assert "`grpo/planning_only` ran for seeds [0, 1] only" in text
+    assert "| grpo/planning_only (seeds [0, 1] only) |" in readme_block(summary, "cmd")
 
 
 def test_goals_report_met_missed_and_not_measured():
