@@ -194,7 +194,7 @@ def evaluate(
     model: str = typer.Argument(
         ...,
         help="a model folder, a name under models_dir (sft, grpo/p3), a baseline (constant_velocity, ego_mlp, "
-        "gt), or models:/<name>@<alias> once the registry lands",
+        "gt), or a registry reference models:/<name>@<alias>",
     ),
     benchmark: str = typer.Option(..., help="nuscenes or navsim"),
     samples: Path = typer.Option(..., help="P3 samples Parquet (data/p3/<benchmark>/samples.parquet)"),
