@@ -9,7 +9,9 @@ becomes a different step there), so the test allows up to one learning-rate step
 The model is written once (one MLflow run per stage, one folder, no ``.tmp`` left), without a pickle. A rank killed
 mid-run fails the launch; the rerun resumes from the last checkpoint.
 
-Slow tier (``-m distributed``): about a minute per two-process stage on 2 shared cores.
+Tiers: the ZeRO-3 launch (DeepSpeed, two ranks, SFT then GRPO) is in the default tier, so CI runs a real two-node
+launch on every change (about 2-3 minutes on 2 cores); DDP, ZeRO-2 and the kill-and-resume case are also ``slow``
+(``make test-distributed`` runs them all).
 """
 
 from __future__ import annotations
@@ -32,7 +34,8 @@ from autodrive_p3.policy.tiny import save_tiny
 from tests.factories import make_samples
 
 ROOT = Path(__file__).resolve().parents[2]
-pytestmark = [pytest.mark.slow, pytest.mark.distributed]
+pytestmark = [pytest.mark.distributed]
+SLOW = pytest.mark.slow
 PICKLES = (".bin", ".pt", ".pth", ".pkl", ".pickle")
 
 
@@ -115,8 +118,11 @@ def single(base, tmp_path_factory):
 
 @pytest.mark.parametrize(
     ("config", "port"),
-    [("", 29651), ("infra/accelerate/zero2.yaml", 29652), ("infra/accelerate/zero3.yaml", 29653)],
-    ids=["ddp", "zero2", "zero3"],
+    [
+        pytest.param("", 29651, marks=SLOW, id="ddp"),
+        pytest.param("infra/accelerate/zero2.yaml", 29652, marks=SLOW, id="zero2"),
+        pytest.param("infra/accelerate/zero3.yaml", 29653, id="zero3"),  # CI's default tier runs this one
+    ],
 )
 def test_two_nodes_train_sft_and_grpo_like_one_process(config, port, base, single, tmp_path):
     import torch
@@ -146,6 +152,7 @@ def test_two_nodes_train_sft_and_grpo_like_one_process(config, port, base, singl
     assert json.loads((root / "models/grpo-checkpoints/p3/held_out_before.json").read_text())
 
 
+@SLOW
 def test_a_killed_rank_fails_the_launch_and_the_rerun_resumes(base, tmp_path):
     root = _workdir(base, tmp_path, sft_batch=1, sft_steps=6)
     env = _env(root, 2, "", 29654)
