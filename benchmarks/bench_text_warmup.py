@@ -92,7 +92,15 @@ def main() -> None:
     ap.add_argument("--held-out", type=int, default=40, help="held-out samples per benchmark")
     ap.add_argument("--max-new-tokens", type=int, default=420)
     ap.add_argument("--save", default="")
+    ap.add_argument(
+        "--decimals", type=int, default=2, help="decimals of every metre figure in prompts and answers (lever study)"
+    )
     a = ap.parse_args()
+    if a.decimals != 2:  # the lever of docs/demo.md: the renderers' default precision, for this process only
+        import autodrive_p3.answer as answer_module
+
+        answer_module.round_number.__defaults__ = (a.decimals,)
+        answer_module.points_text.__defaults__ = (a.decimals,)
     train, val = held_out(a.data, a.held_out)
     print(f"train {len(train)} held-out {len(val)}", flush=True)
     model, proc = load_policy(a.model)
