@@ -20,8 +20,8 @@ export PREFECT_HOME ?= $(CURDIR)/.prefect
 # dvc.yaml stage commands say `python -m stages.<name>`: that must be the venv's python.
 export PATH := $(CURDIR)/$(BIN):$(PATH)
 
-.PHONY: setup repro reproduce test test-all test-gpu test-distributed quality format bench mutate mlflow-ui \
-	prefect-ui prefect-deploy prefect-worker clean
+.PHONY: setup repro reproduce test test-all test-gpu test-distributed quality format bench mutate reference-fixtures \
+	mlflow-ui prefect-ui prefect-deploy prefect-worker clean
 
 setup: $(STAMP)
 
@@ -73,6 +73,17 @@ MUTATE_TIMEOUT ?= 28m
 mutate: setup
 	-timeout -s INT $(MUTATE_TIMEOUT) $(BIN)/mutmut run --max-children 2 '$(MUTANTS)'
 	$(BIN)/python benchmarks/mutation_score.py '$(MUTANTS)'
+
+# The cross-checked reference fixtures (tests/fixtures/reference/README.md: the reference environment and its
+# checkouts navsim-main, navsim-v1.1, nuplan, stp3, uniad under REF). Not part of setup: navsim, nuplan-devkit,
+# ST-P3 and UniAD are source checkouts with their own pins, never dependencies of this project.
+REF ?= .ref
+REF_PY ?= $(REF)/venv/bin/python
+reference-fixtures:
+	PYTHONPATH=src:.:$(REF)/navsim-main:$(REF)/nuplan $(REF_PY) benchmarks/crosscheck_pdms.py --write-fixtures tests/fixtures/reference
+	PYTHONPATH=src:.:$(REF)/navsim-v1.1:$(REF)/nuplan $(REF_PY) benchmarks/crosscheck_pdms.py --write-fixtures tests/fixtures/reference
+	PYTHONPATH=src:.:$(REF)/stp3 $(REF_PY) benchmarks/open_loop_fixture.py --reference stp3
+	PYTHONPATH=src:.:$(REF)/uniad $(REF_PY) benchmarks/open_loop_fixture.py --reference uniad
 
 # MLflow 3.18's UI opens in its GenAI view (a browser-wide setting) whatever the experiment's type tag says; the
 # printed URL (workflowType=machine_learning) opens the experiment on its training runs (docs/desk.md).

@@ -20,9 +20,11 @@ Prints, per mode, the fraction of trajectories whose sub-score equals navsim's (
 
 Regression fixtures (tests/fixtures/reference/README.md): ``--write-fixtures DIR`` scores the fixture cases
 (``fixture_cases``: a dozen hand-built and random scenes, stored whole) and trajectories with navsim and writes
-``DIR/pdms_navsim-<v1.1|main>.json``; ``tests/unit/metrics/test_reference_fixtures.py`` then requires our scorer
-to equal it to 1e-9. Without navsim, ``--write-fixtures DIR --self-regression`` freezes OUR scorer's outputs
-instead (``DIR/pdms_self.json``, labelled ``cross_checked: false``):
+``DIR/pdms_navsim-<v1.1|main>.json`` (main: also the v2 dataset runs of ``fixture_log``, aggregated by navsim's
+one-stage script functions: ``reference_dataset``); ``tests/unit/metrics/test_reference_fixtures.py`` then requires
+our scorer to equal it to 1e-9 (``make reference-fixtures`` runs both checkouts). Without navsim,
+``--write-fixtures DIR --self-regression`` freezes OUR scorer's outputs instead (``DIR/pdms_self.json``, labelled
+``cross_checked: false``):
 
     PYTHONPATH=src:.:<navsim>:<nuplan-devkit> python benchmarks/crosscheck_pdms.py \
         --write-fixtures tests/fixtures/reference
@@ -214,8 +216,17 @@ class Reference:
         from navsim.traffic_agents_policies.log_replay_traffic_agents import LogReplayTrafficAgents
 
         scorer = ns["PDMScorer"](self.sampling, ns["PDMScorerConfig"](human_penalty_filter=human_penalty_filter))
+        cache = self._cache()
         rows, states = ns["ps"].pdm_score(
-            self._cache(), self._traj(poses), self.sampling, sim, scorer, LogReplayTrafficAgents(self.sampling)
+            cache, self._traj(poses), self.sampling, sim, scorer, LogReplayTrafficAgents(self.sampling)
+        )
+        self.last_row = rows.assign(  # the columns navsim's one-stage script adds before its EC aggregation
+            valid=True,
+            log_name=cache.log_name,
+            frame_type=cache.scene_type,
+            start_time=cache.timepoint.time_s,
+            ego_simulated_states=[states],
+            token=self.case["token"],
         )
         r = rows.iloc[0]
         weights = np.asarray(r["weighted_metrics_array"], dtype=np.float64).copy()
@@ -234,6 +245,39 @@ class Reference:
             score=float(r["multiplicative_metrics_prod"]) * float((values * weights).sum() / weights.sum()),
         )
         return {k: float(v) for k, v in out.items()}, np.asarray(states)
+
+
+_V2_COLUMNS = {  # our key -> navsim's column
+    "nc": "no_at_fault_collisions",
+    "dac": "drivable_area_compliance",
+    "ddc": "driving_direction_compliance",
+    "tlc": "traffic_light_compliance",
+    "ep": "ego_progress",
+    "ttc": "time_to_collision_within_bound",
+    "lk": "lane_keeping",
+    "hc": "history_comfort",
+    "ec": "two_frame_extended_comfort",
+    "score": "score",
+}
+
+
+def reference_dataset(ns: dict, cases: list[dict], poses: dict, human_penalty_filter: bool) -> list[dict]:
+    """navsim main's one-stage dataset scoring of one trajectory per case: ``pdm_score`` per frame, then the
+    script's own ``infer_start_adjacent_mapping``, ``create_scene_aggregators`` (two-frame extended comfort over
+    consecutive frames) and ``compute_final_scores``. Rows as ``pdms.score_dataset`` returns them (case order)."""
+    import pandas as pd
+    from navsim.planning.script import run_pdm_score_one_stage as one_stage
+
+    frames = []
+    for case in cases:
+        ref = Reference(ns, case)
+        ref.score(poses[case["token"]], human_penalty_filter)
+        frames.append(ref.last_row)
+    df = pd.concat(frames, ignore_index=True)
+    mapping = one_stage.infer_start_adjacent_mapping(df)
+    df = one_stage.create_scene_aggregators(mapping, df, ns["TrajectorySampling"](num_poses=40, interval_length=0.1))
+    df = one_stage.compute_final_scores(df).set_index("token")
+    return [{"token": c["token"], **{k: float(df.loc[c["token"], v]) for k, v in _V2_COLUMNS.items()}} for c in cases]
 
 
 class _Lane:  # what the observation reads of an on-route lane connector
@@ -386,12 +430,15 @@ def write_fixtures(out_dir: Path, ns: dict | None) -> Path:
                     expected[mode] = pdms.score(case, poses, version, human_penalty_filter=hpf)
             rows.append({"token": case["token"], "trajectory": name, "poses": poses, "expected": expected})
     datasets = []
-    if ns is None:  # the dataset aggregation (EC) is frozen from our scorer only (the cross-check does not run it)
+    if modes[0][0] != "v1" or ns is None:  # the v2 dataset aggregation, extended comfort over consecutive frames
         log = fixture_log()
         for run, names in FIXTURE_LOG_RUNS.items():
             poses = {c["token"]: fixture_trajectories(c)[n] for c, n in zip(log, names, strict=True)}
             for hpf in (False, True):
-                got = pdms.score_dataset(log, poses, "v2", human_penalty_filter=hpf)
+                if ns is None:
+                    got = pdms.score_dataset(log, poses, "v2", human_penalty_filter=hpf)
+                else:
+                    got = reference_dataset(ns, log, poses, hpf)
                 datasets.append({"run": run, "human_penalty_filter": hpf, "poses": poses, "expected": got})
         cases = cases + log
     if ns is None:
@@ -410,6 +457,7 @@ def write_fixtures(out_dir: Path, ns: dict | None) -> Path:
                 "scorer": f"navsim {tag} navsim.evaluate.pdm_score.pdm_score",
                 "cross_checked": True,
                 "navsim_commit": _commit(str(Path(ns["ps"].__file__).parent)),
+                "nuplan_devkit_commit": _commit(str(Path(importlib.import_module("nuplan").__file__).parent)),
             },
         )
     source |= {

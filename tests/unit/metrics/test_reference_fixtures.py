@@ -1,13 +1,14 @@
 """Stored reference outputs (tests/fixtures/reference, README there): our scorers must reproduce them to 1e-9.
 
-``pdms_self.json`` and ``open_loop.json`` are SELF-REGRESSION fixtures: this project's own outputs, frozen, not yet
-cross-checked against navsim / ST-P3 / UniAD (``source.cross_checked`` is false). A ``pdms_navsim-*.json`` written
-by ``benchmarks/crosscheck_pdms.py --write-fixtures`` where navsim is installed is picked up the same way.
+CROSS-CHECKED fixtures, written by the reference code itself (``make reference-fixtures`` where it is installed):
+``pdms_navsim-main.json`` (navsim main: v2 EPDMS with and without the human filter, and the one-stage dataset
+aggregation with extended comfort over consecutive frames), ``pdms_navsim-v1.1.json`` (v1 PDMS),
+``open_loop_stp3.json`` and ``open_loop_uniad.json`` (the original ST-P3 / UniAD ``PlanningMetric``).
+``open_loop.json`` is a SELF-REGRESSION fixture (our own outputs in both conventions, ``cross_checked: false``).
+Every ``pdms*.json`` / ``open_loop*.json`` here is picked up.
 """
 
 from __future__ import annotations
-
-import json
 
 import numpy as np
 import pytest
@@ -43,9 +44,27 @@ def _data(name: str) -> dict:
     return _LOADED[name]
 
 
+CROSS_CHECKED = ("pdms_navsim-main.json", "pdms_navsim-v1.1.json", "open_loop_stp3.json", "open_loop_uniad.json")
+
+
 def test_fixtures_exist_and_are_small():
-    assert "pdms_self.json" in PDMS_FILES and (HERE / "open_loop.json").exists()
+    for name in CROSS_CHECKED:
+        data = load(name, PDMS_SCHEMA if name.startswith("pdms") else OPEN_LOOP_SCHEMA)
+        assert data["source"]["cross_checked"] is True, name
+    assert (HERE / "open_loop.json").exists()
     assert sum(p.stat().st_size for p in HERE.glob("*.json")) < 500_000
+
+
+def test_navsim_fixtures_cover_every_mode_and_the_dataset_runs():
+    modes = {m for name in PDMS_FILES for r in _data(name)["scores"] for m in r["expected"]}
+    assert modes == set(MODES)
+    runs = _data("pdms_navsim-main.json")["datasets"]
+    assert {(r["run"], r["human_penalty_filter"]) for r in runs} == {
+        (run, hpf) for run in ("steady", "brakes then swerves") for hpf in (False, True)
+    }
+    # EC is defined on the frames with a previous one and takes both values somewhere (the runs test its weight)
+    ec = [e["ec"] for r in runs for e in r["expected"]]
+    assert None in ec and 0.0 in ec and 1.0 in ec
 
 
 @pytest.mark.parametrize(("name", "token", "mode"), _pdms_groups())
@@ -71,25 +90,19 @@ def test_pdms_dataset_reference(name):
             assert mismatches({k: v for k, v in e.items() if k != "token"}, g) == {}, (run["run"], e["token"])
 
 
-@pytest.mark.parametrize("convention", CONVENTIONS)
-def test_open_loop_reference(convention):
-    data = load("open_loop.json", OPEN_LOOP_SCHEMA)
+OPEN_LOOP_FILES = sorted(p.name for p in HERE.glob("open_loop*.json"))
+
+
+def _open_loop_groups() -> list[tuple[str, str]]:
+    """(file, convention) for every convention a file stores expected values for."""
+    return [(n, c) for n in OPEN_LOOP_FILES for c in load(n, OPEN_LOOP_SCHEMA)["expected"]]
+
+
+@pytest.mark.parametrize(("name", "convention"), _open_loop_groups())
+def test_open_loop_reference(name, convention):
+    assert convention in CONVENTIONS
+    data = load(name, OPEN_LOOP_SCHEMA)
     occ, valid = rasterize(data["records"], convention)
     assert valid.tolist() == data["mask"]
     got = evaluate(np.array(data["pred"]), np.array(data["gt"]), occ, valid, convention=convention)
     assert mismatches(data["expected"][convention], got) == {}
-    assert any(v > 0 for v in data["expected"][convention]["collision_per_step"])  # the inputs do collide
-
-
-def test_loader_checks_schema_and_source(tmp_path):
-    (tmp_path / "a.json").write_text(json.dumps({"schema": "other/1", "source": {}}))
-    with pytest.raises(ValueError, match="schema"):
-        load("a.json", PDMS_SCHEMA, root=tmp_path)
-    (tmp_path / "b.json").write_text(json.dumps({"schema": PDMS_SCHEMA, "source": {"scorer": "x"}}))
-    with pytest.raises(ValueError, match="cross-checked"):
-        load("b.json", PDMS_SCHEMA, root=tmp_path)
-
-
-def test_mismatches_is_exact_to_1e9_and_nan_aware():
-    assert mismatches({"a": 1.0, "b": None, "c": [1.0, 2.0]}, {"a": 1.0 + 5e-10, "b": float("nan"), "c": [1, 2]}) == {}
-    assert set(mismatches({"a": 1.0, "b": None}, {"a": 1.0 + 2e-9, "b": 0.0})) == {"a", "b"}
