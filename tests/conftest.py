@@ -35,3 +35,23 @@ def pytest_collection_modifyitems(config, items):
 @pytest.fixture
 def repo_root() -> Path:
     return REPO_ROOT
+
+
+@pytest.fixture(autouse=True)
+def _fresh_scorer_caches():
+    """Under mutmut (``MUTANT_UNDER_TEST`` set) every test starts with the parser's and scorers' caches empty.
+
+    Those caches (``answer._parse_text``, ``boxes._match``, the PDM case geometry, the Savitzky-Golay and jerk
+    matrices) live for the process. mutmut records which tests reach each function and later runs each mutant
+    against those tests only: a cache hit left over from an earlier test hid the call, so ``answer._number`` was
+    attributed to none of the tests in test_answer.py that check it, and its mutants survived (docs/mutation.md).
+    Outside mutmut nothing changes (the caches are what keeps the default tier fast).
+    """
+    if os.environ.get("MUTANT_UNDER_TEST"):
+        from autodrive_p3 import answer, boxes
+        from autodrive_p3.metrics import navsim_comfort, navsim_sim, pdms
+
+        for cached in (answer._parse_text, boxes._match, navsim_comfort._sg_matrix, navsim_sim._jerk_gram):
+            cached.cache_clear()
+        pdms._CACHE.clear()
+    yield
