@@ -12,6 +12,7 @@ from autodrive_p3.answer import (
     P3Answer,
     ParseFailure,
     PerceivedObject,
+    PredictedObject,
     completion_text,
     parse,
     render,
@@ -154,8 +155,8 @@ def test_render_round_trip(seed):
     a = P3Answer(
         think_perception=rng.choice(["", "cars ahead"]),
         perception=tuple(PerceivedObject(box(), "car") for _ in range(n)),
-        think_prediction="",
-        prediction=(),
+        think_prediction=rng.choice(["", "it stops"]),
+        prediction=tuple(PredictedObject(box(), rng.choice(["stop", "straight"])) for _ in range(rng.randint(0, 3))),
         think_planning=rng.choice(["", "slow"]),
         planning=tuple((rng.uniform(-3, 3), rng.uniform(0, 30)) for _ in range(6)),
     )
@@ -224,3 +225,50 @@ def test_hostile_model_text_fails_with_a_reason(completion, reason):
     result = parse(completion)
     assert not result.ok and result.reason == reason
     assert time.perf_counter() - t0 < 0.1
+
+
+def _navsim_sample(tmp_path, **changes):
+    import dataclasses
+
+    s = make_sample(tmp_path, "navsim", index=0)
+    future = [(0.004 * (t + 1) - 0.02, 1.23456 * (t + 1)) for t in range(8)]  # x -0.016 .. 0.012 (-0.004 -> -0.0)
+    base = dict(
+        future=future,
+        future_heading=tuple(0.01234 * t - 0.0004 for t in range(8)),  # heading -0.0004 -> -0.0 at 3 decimals
+        key_objects=[{"label": "car", "bbox_2d": (10.4, 20.6, 50.5, 61.5), "action": "stop"}],
+        think_perception="one car",
+        think_prediction="it stops",
+        think_planning="slow down",
+    )
+    return dataclasses.replace(s, **(base | changes))
+
+
+def test_target_text_exact_detailed_navsim(tmp_path):
+    # metres to 2 decimals, heading to 3, boxes to integer pixels (half to even), no -0.0, every think section
+    got = target_text(_navsim_sample(tmp_path), "detailed")
+    assert got.splitlines() == [
+        "<think_perception>one car</think_perception>",
+        '<answer_perception>[{"bbox_2d": [10, 21, 50, 62], "label": "car"}]</answer_perception>',
+        "<think_prediction>it stops</think_prediction>",
+        '<answer_prediction>[{"bbox_2d": [10, 21, 50, 62], "action": "stop"}]</answer_prediction>',
+        "<think_planning>slow down</think_planning>",
+        "<answer_planning>[[-0.02, 1.23, 0.0], [-0.01, 2.47, 0.012], [-0.01, 3.7, 0.024], [0.0, 4.94, 0.037], "
+        "[0.0, 6.17, 0.049], [0.0, 7.41, 0.061], [0.01, 8.64, 0.074], [0.01, 9.88, 0.086]]</answer_planning>",
+    ]
+
+
+def test_target_text_fast_empties_every_think_section(tmp_path):
+    got = target_text(_navsim_sample(tmp_path), "fast")
+    for tag in ("think_perception", "think_prediction", "think_planning"):
+        assert f"<{tag}></{tag}>" in got
+
+
+def test_target_text_nuscenes_points(tmp_path):
+    # nuScenes: [x, y] only, 2 decimals, no -0.0
+    import dataclasses
+
+    s = dataclasses.replace(make_sample(tmp_path, "nuscenes", index=0), future=[(-0.001, 0.557), (1.0061, 2.0)] * 3)
+    assert target_text(s, "fast").splitlines()[-1] == (
+        "<answer_planning>[[0.0, 0.56], [1.01, 2.0], [0.0, 0.56], [1.01, 2.0], [0.0, 0.56], [1.01, 2.0]]"
+        "</answer_planning>"
+    )
