@@ -1,3 +1,6 @@
+# Outputs: cached (dvc checkout restores them), or `cache: false` + `persist: true` (kept in git; DVC does not
+# delete them before a run and the stage replaces them atomically, last, so a failed run leaves the last good
+# ones). Never `cache: false` alone: a failed run would lose the file (docs/reliability.md).
 stages:
   world:
     cmd: python -m stages.world
@@ -19,6 +22,7 @@ stages:
     metrics:
       - reports/world/metrics.json:
           cache: false
+          persist: true
   build_data:
     cmd: python -m stages.build_data
     deps:
@@ -46,6 +50,7 @@ stages:
     metrics:
       - reports/build_data/metrics.json:
           cache: false
+          persist: true
   dataset_report:
     cmd: python -m stages.dataset_report
     deps:
@@ -65,17 +70,23 @@ stages:
     outs:
       - reports/dataset_report/dataset_report.md:
           cache: false
+          persist: true
       - reports/dataset_report/nuscenes.png:
           cache: false
+          persist: true
       - reports/dataset_report/navsim.png:
           cache: false
+          persist: true
       - reports/dataset_report/nuscenes.json:
           cache: false
+          persist: true
       - reports/dataset_report/navsim.json:
           cache: false
+          persist: true
     metrics:
       - reports/dataset_report/metrics.json:
           cache: false
+          persist: true
   base_model:
     cmd: python -m stages.base_model
     deps:
@@ -101,6 +112,7 @@ stages:
     metrics:
       - ${common.reports_dir}/base_model/metrics.json:
           cache: false
+          persist: true
   sft:
     cmd: python -m autodrive_p3.launch stages.sft  # one process, or accelerate launch (params launch:)
     deps:
@@ -142,11 +154,13 @@ stages:
     metrics:
       - ${common.reports_dir}/sft/metrics.json:
           cache: false
+          persist: true
     plots:
       - ${common.reports_dir}/sft/curve.csv:
           x: step
           y: loss
           cache: false
+          persist: true
   evaluate:
     cmd: python -m stages.evaluate
     deps:
@@ -184,11 +198,11 @@ stages:
       - evaluate
     outs:  # every model's answers and per-sample scores (<model>/<benchmark>.parquet), cached: `dvc checkout` restores them
       - ${common.reports_dir}/evaluate/predictions
-      - ${common.reports_dir}/evaluate/all_metrics.json:  # every sub-metric; the headline is the DVC metric
-          cache: false
+      - ${common.reports_dir}/evaluate/all_metrics.json  # every sub-metric; the headline is the DVC metric
     metrics:  # per-model folders reports/evaluate/<model>/<benchmark>/ are rewritten on every run; timings.json
       - ${common.reports_dir}/evaluate/metrics.json:  # (wall clock) is not tracked, so reruns leave dvc.lock
           cache: false
+          persist: true
   register:  # every evaluated model folder -> a registry version per benchmark; gates move @champion (docs/registry.md)
     cmd: python -m stages.register
     deps:
@@ -229,11 +243,11 @@ stages:
       - evaluate.modes
       - register
     outs:
-      - ${common.reports_dir}/register/decision.json:
-          cache: false
+      - ${common.reports_dir}/register/decision.json
     metrics:
       - ${common.reports_dir}/register/metrics.json:
           cache: false
+          persist: true
   report:  # the paper's tables and figures from this run's outputs, paper figures beside (docs/report.md)
     cmd: python -m stages.report
     deps:
@@ -251,14 +265,13 @@ stages:
       - evaluate.modes
       - grpo.variant
     outs:
-      - ${common.reports_dir}/paper/README.md:
-          cache: false
+      - ${common.reports_dir}/paper/README.md
     metrics:
       - ${common.reports_dir}/paper/metrics.json:
           cache: false
+          persist: true
     plots:  # image plots: `dvc plots show` renders them offline (no vega from a CDN)
-      - ${common.reports_dir}/paper/figures:
-          cache: false
+      - ${common.reports_dir}/paper/figures
   cot:
     cmd: python -m stages.cot
     deps:
@@ -282,6 +295,7 @@ stages:
     outs:
       - reports/cot/report.json:
           cache: false
+          persist: true
       - ${common.data_dir}/p3/nuscenes/cot.parquet
       - ${common.data_dir}/p3/nuscenes/cot_fast.parquet
       - ${common.data_dir}/p3/navsim/cot.parquet
@@ -295,6 +309,7 @@ stages:
     metrics:
       - reports/cot/metrics.json:
           cache: false
+          persist: true
   grpo:  # the default variant (grpo.variant, P3-GRPO); the ablations are on demand in ablations/dvc.yaml
     cmd: python -m autodrive_p3.launch stages.grpo  # one process, or accelerate launch (params launch:)
     deps:
@@ -341,6 +356,7 @@ stages:
     metrics:
       - ${common.reports_dir}/grpo/${grpo.variant}/metrics.json:
           cache: false
+          persist: true
     plots:
       - ${common.reports_dir}/grpo/${grpo.variant}/curve.csv:
           x: step

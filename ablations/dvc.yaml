@@ -51,8 +51,8 @@ stages:
       metrics:
         - ${common.reports_dir}/grpo/${item}/metrics.json:
             cache: false
+            persist: true
       plots:
         - ${common.reports_dir}/grpo/${item}/curve.csv:
             x: step
             y: reward/total
-            cache: false

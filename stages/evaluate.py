@@ -25,17 +25,24 @@ Writes: reports/evaluate/<model>[@<mode>]/<benchmark>/{metrics.json,timings.json
         seconds, Hz: not tracked by DVC, so identical results leave dvc.lock unchanged), and the answers and
         per-sample scores reports/evaluate/predictions/<model>[@<mode>]/<benchmark>.parquet (a cached DVC output).
         A registry reference ``models:/X@alias`` reports under ``registry/X/alias``.
+        Nothing is written before every policy is scored; the predictions folder is swapped in whole and the
+        headline metrics.json (git-tracked, DVC ``persist``) comes last, so a failed run leaves the last good one.
 Run:    python -m stages.evaluate
 """
 
 from __future__ import annotations
 
 import math
+import os
+import shutil
 import time
 from pathlib import Path
 
+import pyarrow as pa
+
 from autodrive_p3.config import Params, flatten, load_params, to_dict
 from autodrive_p3.data.sources import read_split
+from autodrive_p3.data.store import write_table
 from autodrive_p3.evaluation.reproduction import BENCH_METRICS
 from autodrive_p3.evaluation.run import (
     answer,
@@ -46,7 +53,6 @@ from autodrive_p3.evaluation.run import (
     prompt_inputs,
     resolve_model,
     score_benchmark,
-    write_results,
 )
 from autodrive_p3.evaluation.runtime import runtime_markdown
 from autodrive_p3.evaluation.scoring import read_cases_folder
@@ -115,6 +121,9 @@ def main(params: Params) -> dict[str, float]:
     logged["rewards"] = to_dict(params.rewards)
     # registry references: the version each alias names now is recorded on the run (p3.scored/<name>)
     scored = {f"p3.scored/{r.name}": str(r.version) for r in references.values()}
+    # Nothing is written until every policy is scored: a failed run leaves the last good files (DVC removed its
+    # cached outputs before the run, `dvc checkout` brings them back; the headline metrics.json stays untouched).
+    pending: list[tuple[str, str, dict, list]] = []
     with start_run(params.tracking, "evaluate", logged, scored) as tracker:
         for name, folder in folders.items():
             trained_as = references[name].model if name in references else name  # the inputs it answers
@@ -135,21 +144,42 @@ def main(params: Params) -> dict[str, float]:
                     generations = answer(policy, samples, mode, history, f"{entry} {bench}")
                     occupancy = data / "p3" / "nuscenes" / "occupancy.parquet"
                     metrics, rows = score_benchmark(bench, samples, generations, policy.perceives, occupancy, cases)
-                    write_results(out_root / where / bench, metrics, rows, predictions_path(out_root, where, bench))
+                    pending.append((where, bench, metrics, rows))
                     prefix = where.replace("@", ":")  # MLflow metric names allow no "@"
                     tracker.log_metrics({f"{prefix}/{bench}/{k}": v for k, v in metrics.items() if not math.isnan(v)})
                     results[entry][bench] = json_safe(metrics)
                     if hasattr(policy, "cfg"):
                         runtime[-1][bench] = results[entry][bench]
                 results[entry]["seconds"] = time.perf_counter() - t0
-        # every sub-metric: an ordinary output; timings beside it (not hashed by DVC); the headline: DVC's metric
+        publish_predictions(out_root, pending)
+        for where, bench, metrics, _ in pending:
+            write_metrics(out_root / where / bench / "metrics.json", json_safe(metrics))
+        # every sub-metric: a cached output; timings beside it (not hashed by DVC); the headline: DVC's metric, last
         write_metrics(out_root / "all_metrics.json", results, timings_path=out_root / "timings.json")
-        write_metrics(out_root / "metrics.json", headline(results))
         (out_root / "runtime.md").write_text(runtime_markdown(runtime, cfg.benchmarks, cfg.generation.backend))
         tracker.log_artifact(out_root / "all_metrics.json")
         tracker.log_artifact(out_root / "timings.json")
         tracker.log_artifact(out_root / "runtime.md")
+        write_metrics(out_root / "metrics.json", headline(results))
     return flatten(results)
+
+
+def publish_predictions(out_root: Path, pending: list[tuple[str, str, dict, list]]) -> None:
+    """Every policy's answers and per-sample scores as one folder, ``out_root/predictions``, swapped in whole: it
+    is built beside it and renamed, so the folder is this run's or the last one's, never a mix (a partial folder
+    would also make ``dvc checkout`` refuse to restore it without ``--force``)."""
+    for stale in out_root.glob(".predictions.tmp-*"):  # a killed run's unfinished folder
+        shutil.rmtree(stale, ignore_errors=True)
+    staging = out_root / f".predictions.tmp-{os.getpid()}"
+    try:
+        (staging / "predictions").mkdir(parents=True)
+        for where, bench, _, rows in pending:
+            write_table(pa.Table.from_pylist(rows), staging / predictions_path(Path(), where, bench))
+        final = out_root / "predictions"
+        shutil.rmtree(final, ignore_errors=True)
+        os.replace(staging / "predictions", final)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
 
 
 if __name__ == "__main__":

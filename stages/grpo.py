@@ -33,6 +33,7 @@ from pathlib import Path
 
 from datasets import Dataset
 
+from autodrive_p3.atomic import atomic_path
 from autodrive_p3.config import Params, load_params, to_dict
 from autodrive_p3.policy.trained_mode import resolve_mode
 from autodrive_p3.tracking import NullTracker, start_run, write_metrics
@@ -203,7 +204,7 @@ def main(params: Params, variant: str | None = None) -> dict[str, float]:
         if main_process:
             report.mkdir(parents=True, exist_ok=True)
             keys = sorted({k for r in rows for k in r} - {"step"})
-            with (report / "curve.csv").open("w", newline="") as f:
+            with atomic_path(report / "curve.csv") as tmp, tmp.open("w", newline="") as f:  # whole or not at all
                 w = csv.DictWriter(f, fieldnames=["step", *keys])
                 w.writeheader()
                 w.writerows(rows)

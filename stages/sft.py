@@ -22,6 +22,7 @@ import os
 import time
 from pathlib import Path
 
+from autodrive_p3.atomic import atomic_path
 from autodrive_p3.config import Params, load_params, to_dict
 from autodrive_p3.data.sources import read_split
 from autodrive_p3.policy.model import load_policy
@@ -122,7 +123,7 @@ def main(params: Params) -> dict[str, float]:
         if main_process:
             report = Path(common.reports_dir) / "sft"
             report.mkdir(parents=True, exist_ok=True)
-            with (report / "curve.csv").open("w", newline="") as f:
+            with atomic_path(report / "curve.csv") as tmp, tmp.open("w", newline="") as f:  # whole or not at all
                 w = csv.writer(f)
                 w.writerow(["step", "loss", "learning_rate"])
                 for h in history:

@@ -108,3 +108,21 @@ def test_packaged_defaults_are_the_repository_params():
     assert PACKAGED_PARAMS.read_text() == (ROOT / "params.yaml").read_text(), (
         "the CLI's packaged defaults drifted: cp params.yaml src/autodrive_p3/params.default.yaml"
     )
+
+
+def test_every_output_survives_a_failed_run():
+    """`dvc checkout` after a failed `dvc repro` restores the last good outputs, metrics included (P3-13).
+
+    DVC removes a stage's outputs before running it unless they are ``persist``, and ``dvc checkout`` restores
+    only cached ones: an output DVC does not cache (the git-tracked headline metrics, the dataset report, the
+    checkpoints) must be ``persist`` (its writer replaces it atomically when the stage succeeds), or a failed run
+    loses it for good. tests/stages/test_evaluate_dvc.py checks it under real DVC."""
+    lost = []
+    for name, stage in _dvc_stages().items():
+        for body in _expand(stage):
+            for kind in ("outs", "metrics", "plots"):
+                for out in body.get(kind, []):
+                    path, opts = next(iter(out.items())) if isinstance(out, dict) else (out, {})
+                    if opts.get("cache", True) is False and not opts.get("persist", False):
+                        lost.append(f"{name} {kind} {path}")
+    assert not lost, f"uncached and not persist: a failed run deletes them and dvc checkout cannot restore: {lost}"
