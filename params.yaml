@@ -201,7 +201,7 @@ grpo:
   measure_kl: true        # beta 0 (no_kl): a frozen SFT copy still measures the logged KL, with no penalty
   pdms_workers: 2         # processes scoring a batch's NAVSIM PDMS terms (one trajectory per scorer call)
   variant: p3             # what `python -m stages.grpo` and the DVC stage `grpo` (in `dvc repro`) run
-  ablations: [planning_only, no_kl, w1117, group4, no_history, image_only]  # ablations/dvc.yaml, on demand
+  ablations: [planning_only, no_kl, w1117, group4, no_history, image_only]  # the paper's; ablations.run picks
   variants:               # paper ablations: DVC stages grpo@<name>, folders models/grpo/<name>
     p3: {}                # P3-GRPO: rewards.weights (1:2:2:5), trainer below
     planning_only:        # SFT + only-planning GRPO (perception and prediction weights 0)
@@ -272,3 +272,5 @@ launch:                   # how sft / grpo start (python -m autodrive_p3.launch;
   main_process_port: 29500    # its rendezvous port (P3_MAIN_PROCESS_PORT)
   num_processes: 1        # processes over all nodes (8 GPUs x N nodes); 1 + no config = one plain python process
   config: ""              # accelerate config: infra/accelerate/zero2.yaml | zero3.yaml (DeepSpeed); "" = DDP
+ablations:                # the on-demand GRPO ablations (docs/grpo.md); only these are stages of ablations/dvc.yaml
+  run: []                 # from grpo.ablations, e.g. [no_kl]; none: a bare `dvc status` after `dvc repro` is clean

@@ -1,11 +1,14 @@
 # The paper's GRPO ablations, on demand (a plain `dvc repro` runs only the root dvc.yaml, i.e. the default
-# variant). One variant:  dvc repro ablations/dvc.yaml:grpo@no_kl    All:  dvc repro ablations/dvc.yaml
-# Variants are defined in params.yaml (grpo.variants, run list grpo.ablations); see docs/grpo.md.
+# variant). Declared here are only those listed in params.yaml `ablations.run` (none by default, so a bare
+# `dvc status` after `dvc repro` is clean):
+#   one:  dvc exp run -S 'ablations.run=[no_kl]' ablations/dvc.yaml:grpo@no_kl
+#   or list them in params.yaml `ablations.run`, then  dvc repro ablations/dvc.yaml
+# Variants are defined in params.yaml (grpo.variants; the paper's list grpo.ablations); see docs/grpo.md.
 vars:
   - ../params.yaml
 stages:
   grpo:
-    foreach: ${grpo.ablations}
+    foreach: ${ablations.run}
     do:
       wdir: ..
       cmd: python -m autodrive_p3.launch stages.grpo ${item}

@@ -43,10 +43,8 @@ def experiment_args(profile: Path, seed: int, variant: str, experiment: str = EX
     """``dvc exp run`` arguments of one point: the profile's overrides, the seed, the variant and what to evaluate.
 
     >>> a = experiment_args(REPO_ROOT / "infra/profiles/demo.yaml", 1, "no_kl")
-    >>> a[:3], a[-6:-2]
+    >>> a[:3], a[-4:]
     (['exp', 'run', '-n'], ['-S', 'grpo.variant=no_kl', '-S', 'evaluate.models=[grpo/no_kl]'])
-    >>> a[-1]
-    'grpo.ablations=[planning_only,w1117,group4,no_history,image_only]'
 
     """
     from autodrive_p3.profiles import load_profile, overrides
@@ -59,13 +57,11 @@ def experiment_args(profile: Path, seed: int, variant: str, experiment: str = EX
         f"grpo.variant={variant}",
         "evaluate.models=[" + ",".join(models) + "]",
     ]
-    if variant != "p3":
+    declared = (yaml.safe_load((REPO_ROOT / "params.yaml").read_text()).get("ablations") or {}).get("run") or []
+    if variant in declared:
         # The root grpo stage trains the variant here, so ablations/dvc.yaml must not declare the same output
         # (DVC refuses overlapping outputs): its foreach list leaves the variant out for this point.
-        others = [
-            a for a in yaml.safe_load((REPO_ROOT / "params.yaml").read_text())["grpo"]["ablations"] if a != variant
-        ]
-        sets.append("grpo.ablations=[" + ",".join(others) + "]")
+        sets.append("ablations.run=[" + ",".join(a for a in declared if a != variant) + "]")
     return ["exp", "run", "-n", f"repro-s{seed}-{variant}", *[x for s in sets for x in ("-S", s)]]
 
 

@@ -16,7 +16,7 @@ Writes: ${common.models_dir}/grpo/<variant>/ (p3_mode.json), ${common.models_dir
         reports/grpo/<variant>/{metrics.json,curve.csv}; MLflow run grpo-<variant> (curves, checkpoints, model)
 Run:    python -m stages.grpo [variant]          (default: grpo.variant; CPU, HF rollouts)
         dvc repro grpo                           (the default variant)
-        dvc repro ablations/dvc.yaml:grpo@no_kl  (one ablation; docs/grpo.md lists them all)
+        dvc exp run -S 'ablations.run=[no_kl]' ablations/dvc.yaml:grpo@no_kl  (one ablation; docs/grpo.md)
         python -m autodrive_p3.launch stages.grpo p3   (the dvc.yaml cmd; accelerate launch at paper scale)
 """
 

@@ -126,3 +126,34 @@ def test_every_output_survives_a_failed_run():
                     if opts.get("cache", True) is False and not opts.get("persist", False):
                         lost.append(f"{name} {kind} {path}")
     assert not lost, f"uncached and not persist: a failed run deletes them and dvc checkout cannot restore: {lost}"
+
+
+def test_bare_dvc_status_lists_only_the_declared_ablations(tmp_path):
+    """A bare `dvc status` lists every stage of every dvc.yaml that has not run (DVC 3.67): the on-demand
+    ablations are declared only when `ablations.run` lists them, so after `dvc repro` it is clean (P3-11; the e2e
+    test runs the repro). Checked on a fresh copy, before anything ran: only the root stages are listed."""
+    import json
+    import sys
+
+    from tests.e2e.test_repro import fresh_repo
+
+    repo = tmp_path / "repo"
+    repo.mkdir()
+    run = fresh_repo(repo)
+
+    def listed() -> set[str]:
+        status = run(sys.executable, "-m", "dvc", "status", "--json")
+        assert status.returncode == 0, status.stderr[-2000:]
+        return set(json.loads(status.stdout))
+
+    stages = listed()
+    assert {"world", "grpo", "evaluate"} <= stages
+    assert not [s for s in stages if s.startswith("ablations/")], stages
+    params = yaml.safe_load((repo / "params.yaml").read_text())
+    params["ablations"]["run"] = ["no_kl"]
+    (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    assert {s for s in listed() if s.startswith("ablations/")} == {"ablations/dvc.yaml:grpo@no_kl"}
+    params["ablations"]["run"] = ["no_such_variant"]  # checked against the paper's list, naming the key
+    (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    with pytest.raises(Exception, match=r"ablations\.run: 'no_such_variant' is not one of grpo\.ablations"):
+        load_params(repo / "params.yaml")

@@ -352,7 +352,7 @@ class GRPOConfig:
     measure_kl: bool  # beta 0 (no_kl): a frozen SFT reference still measures the logged KL (no penalty)
     pdms_workers: int  # processes scoring the NAVSIM PDMS term of a batch (1 = in the trainer process)
     variant: str  # the variant `python -m stages.grpo` (and the DVC stage `grpo`) runs
-    ablations: tuple[str, ...]  # the variants of ablations/dvc.yaml (on demand: grpo@<name>)
+    ablations: tuple[str, ...]  # the paper's ablations; `ablations.run` picks those ablations/dvc.yaml declares
     variants: dict[str, Any]
     trainer: dict[str, Any]
 
@@ -592,6 +592,16 @@ class LaunchConfig:
 
 
 @dataclass(frozen=True)
+class AblationsConfig:
+    """The GRPO ablations that ``ablations/dvc.yaml`` declares (stages ``grpo@<name>``), picked from
+    ``grpo.ablations``. None by default: DVC lists every declared stage that has not run, so a bare ``dvc status``
+    after ``dvc repro`` is clean only when the on-demand stages are declared on demand too. Its own section, so that
+    listing one does not change the ``grpo`` params of the default pipeline's stages."""
+
+    run: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
 class Params:
     """The whole of params.yaml."""
 
@@ -610,7 +620,13 @@ class Params:
     grpo: GRPOConfig
     register: RegisterConfig
     launch: LaunchConfig = LaunchConfig()  # how training stages start (one process / accelerate + DeepSpeed)
+    ablations: AblationsConfig = AblationsConfig()  # the on-demand GRPO ablations ablations/dvc.yaml declares
     # Stage sections are added here as stages land; params.yaml and this class must agree key for key.
+
+    def __post_init__(self) -> None:
+        unknown = [a for a in self.ablations.run if a not in self.grpo.ablations]
+        if unknown:
+            raise ValueError(f"ablations.run: {unknown[0]!r} is not one of grpo.ablations {list(self.grpo.ablations)}")
 
 
 # --------------------------------------------------------------------------------------------------------------------

@@ -113,12 +113,12 @@ def test_first_repro_registers_and_promotes(repro):
 def test_second_repro_is_a_no_op(repro):
     _, run, first = repro
     assert first.returncode == 0
-    # (`dvc status` would also list the on-demand ablations of ablations/dvc.yaml, which repro does not run)
     second = run(sys.executable, "-m", "dvc", "repro")
     assert second.returncode == 0, second.stderr[-3000:]
     assert "Running stage" not in second.stdout, second.stdout[-3000:]
-    # the default pipeline is clean (timings live in untracked timings.json files, never in hashed metric files)
-    status = run(sys.executable, "-m", "dvc", "status", "dvc.yaml")
+    # clean (timings live in untracked timings.json files, never in hashed metric files); a bare `dvc status`
+    # also reads ablations/dvc.yaml, whose on-demand stages are declared only when `ablations.run` lists them
+    status = run(sys.executable, "-m", "dvc", "status")
     assert status.returncode == 0 and "up to date" in status.stdout, status.stdout[-3000:]
 
 

@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import yaml
 
 from autodrive_p3.config import load_params
 from flows.reproduce import ABLATIONS, _run, experiment_args
@@ -25,12 +26,24 @@ def test_each_point_sets_seed_variant_and_what_it_evaluates():
     assert "common.seed=2" in sets and "grpo.variant=p3" in sets and "build_data.val_fraction=0.1" in sets
     assert sets[-1] == "evaluate.models=[sft,grpo/p3,constant_velocity,ego_mlp,gt]"  # after the profile's own
     ablation = experiment_args(ROOT / "infra/profiles/demo.yaml", 0, "no_kl")
-    assert ablation[-3] == "evaluate.models=[grpo/no_kl]"
-    # the root grpo stage trains no_kl: ablations/dvc.yaml's foreach must not declare models/grpo/no_kl too
-    assert ablation[-1].startswith("grpo.ablations=[") and "no_kl" not in ablation[-1]
+    assert ablation[-1] == "evaluate.models=[grpo/no_kl]"
+    # ablations/dvc.yaml declares no stage by default (ablations.run: []): nothing to leave out
+    assert not [x for x in ablation if x.startswith(("ablations.run=", "grpo.ablations="))]
     # the paper's Tables 4 and 5, each a variant that params.yaml defines
     assert ABLATIONS == ("planning_only", "no_kl", "group4", "no_history", "image_only")
     assert set(ABLATIONS) <= set(load_params(ROOT / "params.yaml").grpo.variants)
+
+
+def test_an_ablation_point_leaves_its_variant_out_of_the_declared_ablations(tmp_path, monkeypatch):
+    """The root grpo stage trains no_kl: ablations/dvc.yaml's foreach must not declare models/grpo/no_kl too."""
+    import flows.reproduce
+
+    params = yaml.safe_load((ROOT / "params.yaml").read_text())
+    params["ablations"]["run"] = ["no_kl", "group4"]
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
+    monkeypatch.setattr(flows.reproduce, "REPO_ROOT", tmp_path)
+    ablation = experiment_args(ROOT / "infra/profiles/demo.yaml", 0, "no_kl")
+    assert ablation[-1] == "ablations.run=[group4]"
 
 
 def test_the_stages_run_on_this_interpreter_and_thread_cap_without_make(tmp_path, monkeypatch):
