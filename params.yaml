@@ -260,8 +260,9 @@ register:                 # the model registry (stages/register.py, docs/registr
     uniad/l2_avg: 0.05        # m
     uniad/collision_avg: 0.1  # percent
     epdms_v2: 0.01
-  baselines: []           # evaluate baselines gated against besides @champion (paper profile: constant_velocity,
-                          #   ego_mlp); empty here: the tiny model does not beat them (README "Results")
+  baselines: [constant_velocity, ego_mlp]  # evaluate baselines each candidate is gated against besides @champion
+  baseline_gate: advisory # required: it must pass them too (paper profile); advisory: the checks are run and kept
+                          #   in decision.json but do not decide (the tiny model does not beat them: README "Results")
   max_unparsable_rate: 0.5  # absolute gate: a candidate answering worse than this is never promoted
   n_boot: 2000            # bootstrap replicates of each paired comparison (seeded by common.seed)
 

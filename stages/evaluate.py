@@ -56,22 +56,10 @@ from autodrive_p3.evaluation.run import (
 )
 from autodrive_p3.evaluation.runtime import runtime_markdown
 from autodrive_p3.evaluation.scoring import read_cases_folder
-from autodrive_p3.policy.trained_mode import read_trained_mode, scored_modes
+from autodrive_p3.policy.trained_mode import model_modes, scored_entry
 from autodrive_p3.registry import is_registry_uri
 from autodrive_p3.registry import resolve_model as resolve_reference
 from autodrive_p3.tracking import start_run, write_metrics
-
-
-def model_modes(params: Params, folders: dict[str, Path | None]) -> dict[str, list[str]]:
-    """The modes each policy (name -> its folder, None for a baseline) is scored in (module doc); every folder is
-    checked before any model loads."""
-    cfg = params.evaluate
-    records = [read_trained_mode(f) for f in folders.values() if f is not None]
-    chain = [m for m in cfg.modes if any(r is not None and m in r.modes for r in records)]
-    if not chain:  # no trained folder to follow: the chain's own setting
-        chain = [params.sft.mode] if params.sft.mode in cfg.modes else list(cfg.modes)
-    out = {n: scored_modes(f, cfg.modes, "evaluate.modes", chain) for n, f in folders.items() if f is not None}
-    return {n: out.get(n) or chain[:1] for n in folders}  # a baseline once: its answers ignore the mode
 
 
 def report_folder(entry: str) -> str:
@@ -129,7 +117,7 @@ def main(params: Params) -> dict[str, float]:
             trained_as = references[name].model if name in references else name  # the inputs it answers
             policy = None
             for k, mode in enumerate(modes[name]):
-                entry = name if k == 0 else f"{name}@{mode}"
+                entry = scored_entry(name, modes[name], mode)
                 t0 = time.perf_counter()
                 if policy is None:
                     policy = make_policy(trained_as, folder, params, train, answers=answers(mode), mode=mode)

@@ -1,16 +1,18 @@
 """register: every evaluated model becomes a version of its benchmark's registered model; gates move the aliases.
 
 For each benchmark of ``evaluate.benchmarks`` and each model folder of ``evaluate.models`` (not the baselines,
-not ``register.skip``), the folder is a version of ``<tracking.registered_model>-<benchmark>-<mode>`` (the mode it
-was scored in first: its recorded trained mode among ``evaluate.modes``)
-(one version per distinct folder content: a rerun with the same weights reuses it). Its source is the ``model``
+not ``register.skip``) and each mode evaluate scored it in (``<model>``, ``<model>@<mode>``), the folder is a
+version of ``<tracking.registered_model>-<benchmark>-<mode>`` (one version per distinct folder content: a rerun
+with the same weights reuses it). Its source is the ``model``
 artifact of the training run that logged this very folder (``sft``, ``grpo-<variant>``: matched by file names and
 sizes), else the folder is logged by this stage's run. Tags: git commit, dvc.lock sha256, params hash, DVC
 experiment name, source run, evaluate run, the evaluation metrics, the per-sample evidence (an artifact).
 
 The promotion policy (``params.yaml: register``, :mod:`autodrive_p3.evaluation.promotion`) gates it against the
-current ``@champion`` and the configured baselines: pass -> ``champion`` (the old one becomes ``previous``),
-fail -> ``challenger``. The evaluate run is tagged ``p3.registered/<model>/<benchmark> = <name>/<version>``.
+current ``@champion`` and the baselines of ``register.baselines`` (their per-sample scores from the same evaluate
+run; ``register.baseline_gate``: required, or advisory = recorded, not deciding): pass -> ``champion`` (the old
+one becomes ``previous``), fail -> ``challenger``. The evaluate run is tagged
+``p3.registered/<model>/<benchmark> = <name>/<version>``.
 
 Reads:  reports/evaluate/metrics.json, reports/evaluate/<model>/<benchmark>/predictions.parquet, the test
         samples (+ nuScenes occupancy), ${common.models_dir}/<model>, the MLflow store
@@ -33,7 +35,7 @@ from autodrive_p3.config import Params, load_params, to_dict
 from autodrive_p3.evaluation.baselines import BASELINES
 from autodrive_p3.evaluation.promotion import by_sample, check_policy, decide
 from autodrive_p3.evaluation.reproduction import collect_run
-from autodrive_p3.policy.trained_mode import read_trained_mode
+from autodrive_p3.policy.trained_mode import model_modes, scored_entry
 from autodrive_p3.registry import (
     SHA_TAG,
     aliases,
@@ -47,12 +49,6 @@ from autodrive_p3.registry import (
     set_champion,
 )
 from autodrive_p3.tracking import provenance, start_run, write_metrics
-
-
-def scored_mode(folder: Path, wanted: tuple[str, ...]) -> str:
-    """The first of ``wanted`` (evaluate.modes) the folder was trained in; ``wanted[0]`` without a record."""
-    record = read_trained_mode(folder)
-    return next((m for m in wanted if record is not None and m in record.modes), wanted[0])
 
 
 def find_training_run(client, experiment_id: str, model: str, folder: Path) -> str | None:
@@ -71,11 +67,14 @@ def find_training_run(client, experiment_id: str, model: str, folder: Path) -> s
     return None
 
 
-def find_evaluate_run(client, experiment_id: str, evaluated: dict, primary: dict[str, str]) -> str | None:
-    """The newest finished ``evaluate`` run whose logged primary metrics are those of ``metrics.json``."""
+def find_evaluate_run(
+    client, experiment_id: str, evaluated: dict, primary: dict[str, str], entries: list[str]
+) -> str | None:
+    """The newest finished ``evaluate`` run whose logged primary metrics of ``entries`` are those of
+    ``metrics.json`` (evaluate logs ``<model>@<mode>`` as ``<model>:<mode>``: MLflow names allow no ``@``)."""
     want = {
-        f"{m}/{b}/{k}": per[b][k]
-        for m, per in evaluated.items()
+        f"{m.replace('@', ':')}/{b}/{k}": per[b][k]
+        for m, per in ((m, evaluated[m]) for m in entries)
         for b, k in primary.items()
         if isinstance(per.get(b), dict) and per[b].get(k) is not None
     }
@@ -98,8 +97,13 @@ def main(params: Params) -> dict[str, float]:
     cfg, common, ev = params.register, params.common, params.evaluate
     check_policy(cfg.primary, cfg.margins)
     for b in cfg.baselines:
-        if b not in BASELINES or b not in ev.models:
-            raise ValueError(f"params.yaml: register.baselines: {b!r} not a baseline of evaluate.models {ev.models}")
+        if b not in BASELINES:
+            raise ValueError(f"params.yaml: register.baselines: {b!r} is not a baseline (known: {sorted(BASELINES)})")
+        if b not in ev.models and cfg.baseline_gate == "required":
+            raise ValueError(f"params.yaml: register.baselines: {b!r} is required (register.baseline_gate) but not "
+                             f"in evaluate.models {list(ev.models)}")  # fmt: skip
+    # advisory gates against a baseline this run did not evaluate (a narrowed evaluate.models) are left out, said so
+    baselines = [b for b in cfg.baselines if b in ev.models]
     for bench in ev.benchmarks:
         if bench not in cfg.primary:
             raise ValueError(f"params.yaml: register.primary: no metric for the evaluated benchmark {bench!r}")
@@ -107,19 +111,28 @@ def main(params: Params) -> dict[str, float]:
     metrics_file = reports / "evaluate" / "metrics.json"
     evaluated = json.loads(metrics_file.read_text())
     candidates = [m for m in ev.models if m not in BASELINES and m not in cfg.skip and not is_registry_uri(m)]
-    for m in candidates:
-        if m not in evaluated:
-            raise ValueError(f"{metrics_file}: no results for {m!r} (evaluate.models lists it; rerun evaluate)")
-    rows = collect_run(reports, common.data_dir, [*candidates, *cfg.baselines])
+    # every (model, mode) evaluate scored, as it names them: <model> (first mode), <model>@<mode> (each further)
+    folders = {m: None if m in BASELINES else Path(common.models_dir) / m for m in ev.models if not is_registry_uri(m)}
+    modes = model_modes(params, folders)
+    entries_of = {m: {mode: scored_entry(m, modes[m], mode) for mode in modes[m]} for m in candidates}
+    for m, per in entries_of.items():
+        for entry in per.values():
+            if entry not in evaluated:
+                raise ValueError(
+                    f"{metrics_file}: no results for {entry!r} (evaluate.models lists {m!r}; rerun evaluate)"
+                )
+    scored = [e for per in entries_of.values() for e in per.values()]
+    rows = collect_run(reports, common.data_dir, [*scored, *baselines])
     out = reports / "register"
     out.mkdir(parents=True, exist_ok=True)
-    result: dict = {"policy": to_dict(cfg), "registered_models": {}}
+    not_evaluated = [b for b in cfg.baselines if b not in baselines]
+    result: dict = {"policy": to_dict(cfg), "registered_models": {}, "baselines_not_evaluated": not_evaluated}
     counts = {"versions_created": 0, "promoted": 0, "challengers": 0}
     logged = {"register": to_dict(cfg), "evaluate": {"models": ev.models}}
     with start_run(params.tracking, "register", logged) as t, tempfile.TemporaryDirectory() as tmp:
         scratch = Path(tmp)
         client, experiment = t.client, t.run.info.experiment_id
-        eval_run = find_evaluate_run(client, experiment, evaluated, cfg.primary)
+        eval_run = find_evaluate_run(client, experiment, evaluated, cfg.primary, scored)
         shared = {
             **provenance(),
             "p3.params_sha256": params_hash(params),
@@ -137,15 +150,14 @@ def main(params: Params) -> dict[str, float]:
             else:
                 sources[model] = (f"runs:/{run}/model", run)
         hashes = {m: folder_sha256(Path(common.models_dir) / m) for m in candidates}
-        # the mode each model was scored in first (its entry `<model>` in the evaluate metrics; further modes,
-        # `<model>@<mode>`, are not registered): its recorded trained mode among evaluate.modes
-        modes = {m: scored_mode(Path(common.models_dir) / m, ev.modes) for m in candidates}
-        for bench, mode in [(b, m) for b in ev.benchmarks for m in dict.fromkeys(modes.values())]:
+        all_modes = [m for m in ev.modes if any(m in per for per in entries_of.values())]
+        for bench, mode in [(b, m) for b in ev.benchmarks for m in all_modes]:
             name = registered_name(params.tracking.registered_model, bench, mode)
             ensure_model(client, name)
             entries, here = [], {}  # here: version -> this run's per-sample rows
-            for model in [c for c in candidates if modes[c] == mode]:
-                cand = by_sample(rows, model, bench)
+            for model in [c for c in candidates if mode in entries_of[c]]:
+                scored_as = entries_of[model][mode]  # its name in the evaluate outputs
+                cand = by_sample(rows, scored_as, bench)
                 evidence = scratch / f"{model.replace('/', '__')}.json"
                 evidence.write_text(json.dumps(cand, sort_keys=True))
                 t.log_artifact(evidence, f"evidence/{name}")
@@ -156,7 +168,7 @@ def main(params: Params) -> dict[str, float]:
                     "p3.mode": mode,
                     "p3.source_run": sources[model][1],
                     "p3.per_sample": f"runs:/{t.run_id}/evidence/{name}/{evidence.name}",
-                    **{f"metric.{k}": str(v) for k, v in evaluated[model][bench].items() if v is not None},
+                    **{f"metric.{k}": str(v) for k, v in evaluated[scored_as][bench].items() if v is not None},
                 }
                 mv = find_version(client, name, hashes[model])
                 created = mv is None
@@ -171,19 +183,22 @@ def main(params: Params) -> dict[str, float]:
                 version = str(mv.version)
                 here[version] = cand
                 if eval_run:
-                    client.set_tag(eval_run, f"p3.registered/{model}/{bench}", f"{name}/{version}")
+                    # MLflow tag keys allow no "@": sft@detailed -> sft:detailed, as evaluate's metric names
+                    key = f"p3.registered/{scored_as.replace('@', ':')}/{bench}"
+                    client.set_tag(eval_run, key, f"{name}/{version}")
                 entry = {"model": model, "version": version, "created": created, "source": sources[model][0]}
                 champion = aliases(client, name).get("champion")
                 if champion == version:
                     entries.append({**entry, "outcome": "champion (unchanged)"})
                     continue
-                refs = {b: by_sample(rows, b, bench) for b in cfg.baselines}
+                refs = {b: by_sample(rows, b, bench) for b in baselines}
                 if champion is not None:
                     refs["champion"] = here.get(champion) or load_json_artifact(
                         client, client.get_model_version(name, champion).tags["p3.per_sample"]
                     )
                 gates = (cfg.primary[bench], cfg.margins, cfg.max_unparsable_rate, cfg.n_boot, common.seed)
-                d = decide(cand, refs, *gates)
+                advisory = cfg.baselines if cfg.baseline_gate == "advisory" else ()
+                d = decide(cand, refs, *gates, advisory=advisory)
                 d["champion_before"] = champion
                 if d["passed"]:
                     d["aliases"] = set_champion(client, name, version)

@@ -47,6 +47,8 @@ grpo:
     dataloader_pin_memory: true
     save_steps: 50
     use_vllm: false       # video prompts: HF rollouts (TRL's vLLM client carries images only, docs/grpo.md)
+register:
+  baseline_gate: required  # a Qwen2.5-VL-3B candidate must beat constant velocity and the ego MLP to be promoted
 launch:                   # 8 GPUs per node, DeepSpeed ZeRO-2 (ZeRO-3: infra/accelerate/zero3.yaml); nodes, rank and the
   num_processes: 8        #   rendezvous address come from the job (P3_NUM_MACHINES, P3_MACHINE_RANK, ...; docs/multi-node.md)
   config: infra/accelerate/zero2.yaml

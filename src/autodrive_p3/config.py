@@ -549,6 +549,7 @@ class RegisterConfig:
     primary: dict[str, str]  # benchmark -> metric that must win: paired-bootstrap 95 % CI lower bound > 0
     margins: dict[str, float]  # metric -> how much worse than a reference it may get (its own unit)
     baselines: tuple[str, ...]  # evaluate baselines each candidate is also gated against (besides @champion)
+    baseline_gate: Literal["required", "advisory"]  # required: must pass them too; advisory: recorded, not deciding
     max_unparsable_rate: float  # absolute gate on the candidate's unparsable rate
     n_boot: int  # bootstrap replicates
 

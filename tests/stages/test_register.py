@@ -22,6 +22,7 @@ from pathlib import Path
 import pytest
 
 from autodrive_p3 import cli
+from autodrive_p3.policy.trained_mode import write_trained_mode
 from autodrive_p3.registry import RegistryError, connect, get_version, resolve_model, rollback
 from autodrive_p3.tracking import start_run
 from stages import base_model, evaluate, register
@@ -108,15 +109,18 @@ def _world(evaluated: Path, tmp_path: Path, monkeypatch, uri: str):
         metrics[model] = metrics[like]
         metrics_file.write_text(json.dumps(metrics))
 
-    def run(*models: str):
-        # the evaluate run these answers came from, logged as the stage logs it (metrics <model>/<bench>/<key>)
+    def run(*models: str, **policy):
+        # the evaluate run these answers came from, logged as the stage logs it (metrics <model>/<bench>/<key>,
+        # <model>@<mode> as <model>:<mode>); policy: register params overrides
         with start_run(params.tracking, "evaluate", {}) as t:
             for m, per in json.loads(metrics_file.read_text()).items():
                 for b, values in per.items():
                     if isinstance(values, dict):
-                        t.log_metrics({f"{m}/{b}/{k}": v for k, v in values.items() if v is not None})
+                        prefix = m.replace("@", ":")
+                        t.log_metrics({f"{prefix}/{b}/{k}": v for k, v in values.items() if v is not None})
         ev = dataclasses.replace(params.evaluate, models=(*models, "constant_velocity", "gt"))
-        register.main(dataclasses.replace(params, evaluate=ev))
+        reg = dataclasses.replace(params.register, **policy)
+        register.main(dataclasses.replace(params, evaluate=ev, register=reg))
         return json.loads((tmp_path / "reports/register/decision.json").read_text())
 
     return params, answers, run
@@ -175,6 +179,72 @@ def test_register_gates_and_aliases(store, evaluated, tmp_path, monkeypatch, req
     assert got.version == "1" and got.model == "sft"
     assert (got.path / "p3_fixture.json").read_text() == json.dumps({"tag": "sft-1"})
     load_policy(got.path)
+
+
+def test_every_scored_mode_is_registered(evaluated, tmp_path, monkeypatch):
+    """A folder trained for both modes is scored as ``sft`` (fast) and ``sft@detailed``: each pair is a version of
+    its own registered model (only the first mode was registered), tagged with that mode's metrics."""
+    uri = f"sqlite:///{tmp_path}/mlflow.db"
+    params, answers, run = _world(evaluated, tmp_path, monkeypatch, uri)
+    answers("sft", "constant_velocity", "sft-dual")
+    write_trained_mode(tmp_path / "models/sft", ["fast", "detailed"], "sft.mode")
+    for where in (tmp_path / "reports/evaluate", tmp_path / "reports/evaluate/predictions"):  # detailed: gt-like
+        shutil.copytree(where / "gt", where / "sft@detailed")
+    metrics_file = tmp_path / "reports/evaluate/metrics.json"
+    metrics = json.loads(metrics_file.read_text())
+    metrics_file.write_text(json.dumps({**metrics, "sft@detailed": metrics["gt"]}))
+    decision = run("sft")
+    names = {f"autodrive-p3-{b}-{m}" for b in ("nuscenes", "navsim") for m in ("fast", "detailed")}
+    assert set(decision["registered_models"]) == names
+    client = connect(uri)
+    fast = get_version(client, "autodrive-p3-nuscenes-fast", "@champion")
+    detailed = get_version(client, "autodrive-p3-nuscenes-detailed", "@champion")
+    assert (fast.tags["p3.mode"], detailed.tags["p3.mode"]) == ("fast", "detailed")
+    assert fast.tags["p3.model"] == detailed.tags["p3.model"] == "sft"
+    assert float(detailed.tags["metric.stp3/l2_avg"]) == metrics["gt"]["nuscenes"]["stp3/l2_avg"]
+    assert float(fast.tags["metric.stp3/l2_avg"]) == metrics["constant_velocity"]["nuscenes"]["stp3/l2_avg"]
+    eval_run = client.get_run(detailed.tags["p3.evaluate_run"])  # found, though MLflow names it sft:detailed
+    assert eval_run.data.tags["p3.registered/sft:detailed/nuscenes"] == "autodrive-p3-nuscenes-detailed/1"
+    assert eval_run.data.tags["p3.registered/sft/nuscenes"] == "autodrive-p3-nuscenes-fast/1"
+
+
+def test_baseline_gates(evaluated, tmp_path, monkeypatch):
+    """register.baselines, gated on the evaluate stage's per-sample scores of the baselines. Advisory: the failed
+    check is recorded and does not decide. Required: a candidate that does not beat constant velocity (answering as
+    it) is a challenger even with no champion; one that does (gt-like) is promoted."""
+    _, answers, run = _world(evaluated, tmp_path, monkeypatch, f"sqlite:///{tmp_path}/advisory.db")
+    nus = "autodrive-p3-nuscenes-fast"
+    answers("sft", "constant_velocity", "cv-like")
+    d0 = run("sft", baselines=("constant_velocity", "ego_mlp"), baseline_gate="advisory")
+    assert _outcomes(d0, nus) == {"sft": "promoted"}
+    decision = d0["registered_models"][nus]["candidates"][0]["decision"]
+    assert decision["advisory"] == ["constant_velocity"]
+    assert (
+        not decision["gates"]["constant_velocity"]["passed"] and not decision["gates"]["constant_velocity"]["blocking"]
+    )
+    assert d0["baselines_not_evaluated"] == ["ego_mlp"]  # not in this run's evaluate.models: left out, said so
+
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path}/required.db")  # a fresh registry
+    required = {"baselines": ("constant_velocity",), "baseline_gate": "required"}
+    d1 = run("sft", **required)
+    assert _outcomes(d1, nus) == {"sft": "challenger"}
+    assert "champion" not in d1["registered_models"][nus]["aliases"]
+    gate = d1["registered_models"][nus]["candidates"][0]["decision"]["gates"]["constant_velocity"]
+    assert not gate["passed"] and gate["blocking"]
+    win = gate["checks"][0]  # the same answers: no improvement, the interval does not clear 0
+    assert win["metric"] == "stp3/l2_avg" and win["kind"] == "win" and win["ci95"][0] <= 0
+    assert {c["metric"] for c in gate["checks"]} >= {"unparsable_rate", "uniad/l2_avg", "stp3/collision_avg"}
+    navsim = d1["registered_models"]["autodrive-p3-navsim-fast"]["candidates"][0]["decision"]["gates"]
+    assert navsim["constant_velocity"]["checks"][0]["metric"] == "pdms_v1"  # PDMS wins, EPDMS a margin
+    assert "epdms_v2" in {c["metric"] for c in navsim["constant_velocity"]["checks"]}
+
+    answers("grpo/p3", "gt", "gt-like")
+    d2 = run("grpo/p3", **required)
+    assert _outcomes(d2, nus) == {"grpo/p3": "promoted"}
+    beat = d2["registered_models"][nus]["candidates"][0]["decision"]["gates"]["constant_velocity"]
+    assert beat["passed"] and beat["blocking"] and beat["checks"][0]["ci95"][0] > 0
+    with pytest.raises(ValueError, match="register.baselines: 'ego_mlp' is required"):
+        run("sft", baselines=("ego_mlp",), baseline_gate="required")
 
 
 def test_registry_cli(evaluated, tmp_path, monkeypatch, capsys):

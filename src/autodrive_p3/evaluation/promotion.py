@@ -94,20 +94,26 @@ def decide(
     max_unparsable_rate: float,
     n_boot: int = 2000,
     seed: int = 0,
+    advisory: tuple[str, ...] | list[str] = (),
 ) -> dict:
-    """The decision for one candidate: ``{"passed", "gates": {reference: gate}, "unparsable_rate"}``.
+    """The decision for one candidate: ``{"passed", "gates": {reference: gate}, "unparsable_rate", "advisory"}``.
 
     ``references``: label (``champion``, a baseline name) -> per-sample rows. With none (a first run and no
-    baselines configured) only the unparsable-rate gate applies.
+    baselines configured) only the unparsable-rate gate applies. The gates of the labels in ``advisory`` are run
+    and recorded (each with ``"blocking": False``) but do not decide (``register.baseline_gate: advisory``).
     """
     ids = sorted(candidate)
     unparsable = sum(candidate[i]["unparsable_rate"] for i in ids) / len(ids) if ids else 1.0
-    gates = {label: gate(candidate, rows, primary, margins, n_boot, seed) for label, rows in references.items()}
+    gates = {
+        label: {**gate(candidate, rows, primary, margins, n_boot, seed), "blocking": label not in advisory}
+        for label, rows in references.items()
+    }
     parsed_ok = unparsable <= max_unparsable_rate
     return {
-        "passed": parsed_ok and all(g["passed"] for g in gates.values()),
+        "passed": parsed_ok and all(g["passed"] for g in gates.values() if g["blocking"]),
         "unparsable_rate": {"value": round(unparsable, 6), "max": max_unparsable_rate, "passed": parsed_ok},
         "gates": gates,
+        "advisory": sorted(label for label in gates if label in advisory),
     }
 
 

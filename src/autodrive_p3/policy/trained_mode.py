@@ -117,3 +117,24 @@ def scored_modes(folder: str | Path, wanted: Sequence[str], key: str, chain: Seq
             f"{key} is {list(wanted)}, but {_trained_in(Path(folder), record)}: add its mode to {key}"
         )
     return modes
+
+
+def model_modes(params, folders: dict[str, Path | None]) -> dict[str, list[str]]:
+    """The modes each policy (name -> its folder, None for a baseline) is scored in; every folder is checked
+    before any model loads. ``params``: the whole params (``evaluate.modes``, ``sft.mode``).
+
+    A trained folder is scored in those of ``evaluate.modes`` it was trained for; a folder without a record (the
+    untrained base) in the modes of the trained folders beside it (none: ``sft.mode``); a baseline once."""
+    cfg = params.evaluate
+    records = [read_trained_mode(f) for f in folders.values() if f is not None]
+    chain = [m for m in cfg.modes if any(r is not None and m in r.modes for r in records)]
+    if not chain:  # no trained folder to follow: the chain's own setting
+        chain = [params.sft.mode] if params.sft.mode in cfg.modes else list(cfg.modes)
+    out = {n: scored_modes(f, cfg.modes, "evaluate.modes", chain) for n, f in folders.items() if f is not None}
+    return {n: out.get(n) or chain[:1] for n in folders}  # a baseline once: its answers ignore the mode
+
+
+def scored_entry(model: str, modes: Sequence[str], mode: str) -> str:
+    """The evaluate stage's name for ``model`` scored in ``mode`` (``modes``: its :func:`model_modes`): ``<model>``
+    for the first, ``<model>@<mode>`` for each further one."""
+    return model if mode == modes[0] else f"{model}@{mode}"
