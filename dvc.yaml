@@ -151,14 +151,11 @@ stages:
       - ${common.models_dir}/sft-checkpoints:
           persist: true
           cache: false
-    metrics:
-      - ${common.reports_dir}/sft/metrics.json:
+      - ${common.reports_dir}/sft/curve.csv:  # drawn by report as an image plot (no vega from a CDN)
           cache: false
           persist: true
-    plots:
-      - ${common.reports_dir}/sft/curve.csv:
-          x: step
-          y: loss
+    metrics:
+      - ${common.reports_dir}/sft/metrics.json:
           cache: false
           persist: true
   evaluate:
@@ -260,6 +257,7 @@ stages:
       - ${common.reports_dir}/evaluate/all_metrics.json
       - ${common.reports_dir}/grpo/${grpo.variant}/metrics.json
       - ${common.reports_dir}/grpo/${grpo.variant}/curve.csv
+      - ${common.reports_dir}/sft/curve.csv
       - ${common.reports_dir}/register/decision.json
     params:
       - evaluate.modes
@@ -270,7 +268,7 @@ stages:
       - ${common.reports_dir}/paper/metrics.json:
           cache: false
           persist: true
-    plots:  # image plots: `dvc plots show` renders them offline (no vega from a CDN)
+    plots:  # the only plots, images: `dvc plots show` renders them offline (a CSV plot loads vega from a CDN)
       - ${common.reports_dir}/paper/figures
   cot:
     cmd: python -m stages.cot
@@ -353,11 +351,8 @@ stages:
       - ${common.models_dir}/grpo-checkpoints/${grpo.variant}:
           persist: true
           cache: false
+      - ${common.reports_dir}/grpo/${grpo.variant}/curve.csv  # drawn by report as image plots (KL, each reward)
     metrics:
       - ${common.reports_dir}/grpo/${grpo.variant}/metrics.json:
           cache: false
           persist: true
-    plots:
-      - ${common.reports_dir}/grpo/${grpo.variant}/curve.csv:
-          x: step
-          y: reward/total

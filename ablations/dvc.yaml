@@ -51,11 +51,8 @@ stages:
         - ${common.models_dir}/grpo-checkpoints/${item}:
             persist: true
             cache: false
+        - ${common.reports_dir}/grpo/${item}/curve.csv  # drawn by report (image plots, every variant that ran)
       metrics:
         - ${common.reports_dir}/grpo/${item}/metrics.json:
             cache: false
             persist: true
-      plots:
-        - ${common.reports_dir}/grpo/${item}/curve.csv:
-            x: step
-            y: reward/total

@@ -7,9 +7,10 @@ component, every variant that ran). Each table row is labelled paper or ours; an
 "not run", never zeros (:mod:`autodrive_p3.evaluation.paper_report`). The registry's decision and, when present,
 the multi-seed study (reports/reproduction/summary.md) are linked.
 
-Reads:  reports/evaluate/all_metrics.json, reports/grpo/<variant>/{metrics.json,curve.csv},
+Reads:  reports/evaluate/all_metrics.json, reports/grpo/<variant>/{metrics.json,curve.csv}, reports/sft/curve.csv,
         reports/register/decision.json, reports/reproduction/summary.json (optional), reports/evaluate/timings.json
-Writes: reports/paper/README.md, reports/paper/figures/*.png (DVC image plots), reports/paper/metrics.json;
+Writes: reports/paper/README.md, reports/paper/figures/*.png (DVC image plots: every GRPO curve column, the SFT
+        loss; rendered by `dvc plots show` with no network), reports/paper/metrics.json;
         reports/paper/runtime.md (wall clock: not tracked by DVC)
 Run:    python -m stages.report
 """
@@ -17,12 +18,13 @@ Run:    python -m stages.report
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from pathlib import Path
 
 from autodrive_p3.atomic import write_text
 from autodrive_p3.config import Params, load_params
-from autodrive_p3.evaluation.paper_report import NOT_RUN, curve_figures, load_run, tables
+from autodrive_p3.evaluation.paper_report import NOT_RUN, curve_figures, load_run, sft_figure, tables
 from autodrive_p3.tracking import start_run, write_metrics
 
 
@@ -43,13 +45,20 @@ def main(params: Params) -> dict[str, float]:
     reports = Path(params.common.reports_dir)
     out = reports / "paper"
     figures = out / "figures"
-    shutil.rmtree(figures, ignore_errors=True)  # only this run's figures
-    figures.mkdir(parents=True)
+    staging = out / f".figures.tmp-{os.getpid()}"  # only this run's figures, swapped in whole once all are drawn
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir(parents=True)
     run = load_run(reports)
     timings_file = reports / "evaluate" / "timings.json"
     body = tables(run, params.evaluate.modes[0], params.grpo.variant)
     main_part, runtime = body.rsplit("## Dual thinking modes", 1)
-    written = curve_figures(run, figures)
+    try:
+        drawn = curve_figures(run, staging) + sft_figure(run, staging)
+        shutil.rmtree(figures, ignore_errors=True)
+        os.replace(staging, figures)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    written = [figures / p.name for p in drawn]
     fig_md = "\n".join(f"![{p.stem}](figures/{p.name})" for p in written) or "No GRPO curve was written."
     repro = "`reports/reproduction/summary.md`" if "reproduction" in run else NOT_RUN + " (python -m flows.reproduce)"
     text = "\n\n".join(

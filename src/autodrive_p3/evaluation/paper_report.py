@@ -87,6 +87,9 @@ def load_run(reports: Path) -> dict:
         if (d / "curve.csv").is_file():
             with (d / "curve.csv").open() as f:
                 run["curves"][d.name] = list(csv.DictReader(f))
+    if (reports / "sft" / "curve.csv").is_file():
+        with (reports / "sft" / "curve.csv").open() as f:
+            run["sft_curve"] = list(csv.DictReader(f))
     for key, path in (("register", "register/decision.json"), ("reproduction", "reproduction/summary.json")):
         if (reports / path).is_file():
             run[key] = json.loads((reports / path).read_text())
@@ -201,3 +204,29 @@ def curve_figures(run: dict, out: Path) -> list[Path]:
         plt.close(fig)
         written.append(path)
     return written
+
+
+def sft_figure(run: dict, out: Path) -> list[Path]:
+    """``sft_loss.png``: the SFT training loss per step (``reports/sft/curve.csv``); none without that curve.
+
+    An image plot, like the GRPO figures: ``dvc plots show`` renders it with no network (a CSV plot needs vega,
+    which DVC's HTML loads from a CDN)."""
+    pts = [(float(r["step"]), float(r["loss"])) for r in run.get("sft_curve", []) if r.get("loss") not in (None, "")]
+    if not pts:
+        return []
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 3.2))
+    ax.plot(*zip(*pts, strict=True), marker="o", markersize=2, label="sft")
+    ax.set_xlabel("SFT step")
+    ax.set_ylabel("loss")
+    ax.set_title(f"SFT loss ({OURS})", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    path = out / "sft_loss.png"
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return [path]
