@@ -201,7 +201,7 @@ grpo:
   measure_kl: true        # beta 0 (no_kl): a frozen SFT copy still measures the logged KL, with no penalty
   pdms_workers: 2         # processes scoring a batch's NAVSIM PDMS terms (one trajectory per scorer call)
   variant: p3             # what `python -m stages.grpo` and the DVC stage `grpo` (in `dvc repro`) run
-  ablations: [planning_only, no_kl, w1117, group4, no_history, image_only]  # ablations/dvc.yaml, on demand
+  ablations: [planning_only, no_kl, w1117, group4, no_history, image_only]  # the paper's; ablations.run picks
   variants:               # paper ablations: DVC stages grpo@<name>, folders models/grpo/<name>
     p3: {}                # P3-GRPO: rewards.weights (1:2:2:5), trainer below
     planning_only:        # SFT + only-planning GRPO (perception and prediction weights 0)
@@ -260,8 +260,9 @@ register:                 # the model registry (stages/register.py, docs/registr
     uniad/l2_avg: 0.05        # m
     uniad/collision_avg: 0.1  # percent
     epdms_v2: 0.01
-  baselines: []           # evaluate baselines gated against besides @champion (paper profile: constant_velocity,
-                          #   ego_mlp); empty here: the tiny model does not beat them (README "Results")
+  baselines: [constant_velocity, ego_mlp]  # evaluate baselines each candidate is gated against besides @champion
+  baseline_gate: advisory # required: it must pass them too (paper profile); advisory: the checks are run and kept
+                          #   in decision.json but do not decide (the tiny model does not beat them: README "Results")
   max_unparsable_rate: 0.5  # absolute gate: a candidate answering worse than this is never promoted
   n_boot: 2000            # bootstrap replicates of each paired comparison (seeded by common.seed)
 
@@ -272,3 +273,5 @@ launch:                   # how sft / grpo start (python -m autodrive_p3.launch;
   main_process_port: 29500    # its rendezvous port (P3_MAIN_PROCESS_PORT)
   num_processes: 1        # processes over all nodes (8 GPUs x N nodes); 1 + no config = one plain python process
   config: ""              # accelerate config: infra/accelerate/zero2.yaml | zero3.yaml (DeepSpeed); "" = DDP
+ablations:                # the on-demand GRPO ablations (docs/grpo.md); only these are stages of ablations/dvc.yaml
+  run: []                 # from grpo.ablations, e.g. [no_kl]; none: a bare `dvc status` after `dvc repro` is clean

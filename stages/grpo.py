@@ -16,7 +16,7 @@ Writes: ${common.models_dir}/grpo/<variant>/ (p3_mode.json), ${common.models_dir
         reports/grpo/<variant>/{metrics.json,curve.csv}; MLflow run grpo-<variant> (curves, checkpoints, model)
 Run:    python -m stages.grpo [variant]          (default: grpo.variant; CPU, HF rollouts)
         dvc repro grpo                           (the default variant)
-        dvc repro ablations/dvc.yaml:grpo@no_kl  (one ablation; docs/grpo.md lists them all)
+        dvc exp run -S 'ablations.run=[no_kl]' ablations/dvc.yaml:grpo@no_kl  (one ablation; docs/grpo.md)
         python -m autodrive_p3.launch stages.grpo p3   (the dvc.yaml cmd; accelerate launch at paper scale)
 """
 
@@ -33,6 +33,7 @@ from pathlib import Path
 
 from datasets import Dataset
 
+from autodrive_p3.atomic import atomic_path
 from autodrive_p3.config import Params, load_params, to_dict
 from autodrive_p3.policy.trained_mode import resolve_mode
 from autodrive_p3.tracking import NullTracker, start_run, write_metrics
@@ -203,7 +204,7 @@ def main(params: Params, variant: str | None = None) -> dict[str, float]:
         if main_process:
             report.mkdir(parents=True, exist_ok=True)
             keys = sorted({k for r in rows for k in r} - {"step"})
-            with (report / "curve.csv").open("w", newline="") as f:
+            with atomic_path(report / "curve.csv") as tmp, tmp.open("w", newline="") as f:  # whole or not at all
                 w = csv.DictWriter(f, fieldnames=["step", *keys])
                 w.writeheader()
                 w.writerows(rows)

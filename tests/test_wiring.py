@@ -108,3 +108,52 @@ def test_packaged_defaults_are_the_repository_params():
     assert PACKAGED_PARAMS.read_text() == (ROOT / "params.yaml").read_text(), (
         "the CLI's packaged defaults drifted: cp params.yaml src/autodrive_p3/params.default.yaml"
     )
+
+
+def test_every_output_survives_a_failed_run():
+    """`dvc checkout` after a failed `dvc repro` restores the last good outputs, metrics included (P3-13).
+
+    DVC removes a stage's outputs before running it unless they are ``persist``, and ``dvc checkout`` restores
+    only cached ones: an output DVC does not cache (the git-tracked headline metrics, the dataset report, the
+    checkpoints) must be ``persist`` (its writer replaces it atomically when the stage succeeds), or a failed run
+    loses it for good. tests/stages/test_evaluate_dvc.py checks it under real DVC."""
+    lost = []
+    for name, stage in _dvc_stages().items():
+        for body in _expand(stage):
+            for kind in ("outs", "metrics", "plots"):
+                for out in body.get(kind, []):
+                    path, opts = next(iter(out.items())) if isinstance(out, dict) else (out, {})
+                    if opts.get("cache", True) is False and not opts.get("persist", False):
+                        lost.append(f"{name} {kind} {path}")
+    assert not lost, f"uncached and not persist: a failed run deletes them and dvc checkout cannot restore: {lost}"
+
+
+def test_bare_dvc_status_lists_only_the_declared_ablations(tmp_path):
+    """A bare `dvc status` lists every stage of every dvc.yaml that has not run (DVC 3.67): the on-demand
+    ablations are declared only when `ablations.run` lists them, so after `dvc repro` it is clean (P3-11; the e2e
+    test runs the repro). Checked on a fresh copy, before anything ran: only the root stages are listed."""
+    import json
+    import sys
+
+    from tests.e2e.test_repro import fresh_repo
+
+    repo = tmp_path / "repo"
+    repo.mkdir()
+    run = fresh_repo(repo)
+
+    def listed() -> set[str]:
+        status = run(sys.executable, "-m", "dvc", "status", "--json")
+        assert status.returncode == 0, status.stderr[-2000:]
+        return set(json.loads(status.stdout))
+
+    stages = listed()
+    assert {"world", "grpo", "evaluate"} <= stages
+    assert not [s for s in stages if s.startswith("ablations/")], stages
+    params = yaml.safe_load((repo / "params.yaml").read_text())
+    params["ablations"]["run"] = ["no_kl"]
+    (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    assert {s for s in listed() if s.startswith("ablations/")} == {"ablations/dvc.yaml:grpo@no_kl"}
+    params["ablations"]["run"] = ["no_such_variant"]  # checked against the paper's list, naming the key
+    (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    with pytest.raises(Exception, match=r"ablations\.run: 'no_such_variant' is not one of grpo\.ablations"):
+        load_params(repo / "params.yaml")
