@@ -592,6 +592,50 @@ class LaunchConfig:
 
 
 @dataclass(frozen=True)
+class ClosedLoopPenaltiesConfig:
+    """Multiplicative infraction penalties of the driving score (CARLA leaderboard / Bench2Drive values)."""
+
+    collision_pedestrian: float = 0.5  # per at-fault collision with a pedestrian or cyclist
+    collision_vehicle: float = 0.6  # per at-fault collision with a vehicle (moving, parked or broken down)
+    red_light: float = 0.7  # per red light run
+
+    def __post_init__(self) -> None:
+        for name in ("collision_pedestrian", "collision_vehicle", "red_light"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise ValueError(f"penalties.{name} must be in [0, 1], got {getattr(self, name)}")
+
+
+@dataclass(frozen=True)
+class ClosedLoopConfig:
+    """Closed-loop driving in the reactive synthetic world (stage ``closed_loop``, docs/closed-loop.md)."""
+
+    seed: int = 1_000_003  # scenario seed; must differ from common.seed (the world every split is drawn from)
+    episodes: int = 4  # held-out scenarios, scene indices 0..episodes-1 of the NAVSIM-style world
+    duration_s: float = 10.0  # policy control time per episode (after the 1.5 s history warm-up)
+    policies: tuple[str, ...] = ("expert", "constant_velocity", "ego_mlp", "grpo/p3")
+    command_mix: dict[str, float] = dataclasses.field(
+        default_factory=lambda: {"left": 0.25, "right": 0.25, "stop": 0.25, "straight": 0.25}
+    )
+    gifs: int = 1  # episodes per policy written as GIFs (camera + BEV with the plan)
+    penalties: ClosedLoopPenaltiesConfig = ClosedLoopPenaltiesConfig()
+
+    def __post_init__(self) -> None:
+        if self.seed < 0 or self.episodes < 1 or self.gifs < 0:
+            raise ValueError(f"seed must be >= 0, episodes >= 1, gifs >= 0; got {self.seed}, {self.episodes}, "
+                             f"{self.gifs}")  # fmt: skip
+        if not self.duration_s >= 4.0:
+            raise ValueError(f"duration_s must be >= 4 (comfort is checked on 4 s windows), got {self.duration_s}")
+        if not self.policies or len(set(self.policies)) != len(self.policies):
+            raise ValueError(f"policies must be a non-empty list without repeats, got {list(self.policies)}")
+        if "gt" in self.policies:
+            raise ValueError("policies: 'gt' is open-loop only (labels); the closed-loop upper bound is 'expert'")
+        if set(self.command_mix) != {"left", "right", "stop", "straight"} or min(self.command_mix.values()) < 0:
+            raise ValueError(f"command_mix needs non-negative left, right, stop, straight, got {self.command_mix}")
+        if sum(self.command_mix.values()) <= 0:
+            raise ValueError("command_mix weights sum to 0")
+
+
+@dataclass(frozen=True)
 class Params:
     """The whole of params.yaml."""
 
@@ -610,6 +654,7 @@ class Params:
     grpo: GRPOConfig
     register: RegisterConfig
     launch: LaunchConfig = LaunchConfig()  # how training stages start (one process / accelerate + DeepSpeed)
+    closed_loop: ClosedLoopConfig = ClosedLoopConfig()  # the policy drives in the reactive world (beyond the paper)
     # Stage sections are added here as stages land; params.yaml and this class must agree key for key.
 
 

@@ -272,3 +272,15 @@ launch:                   # how sft / grpo start (python -m autodrive_p3.launch;
   main_process_port: 29500    # its rendezvous port (P3_MAIN_PROCESS_PORT)
   num_processes: 1        # processes over all nodes (8 GPUs x N nodes); 1 + no config = one plain python process
   config: ""              # accelerate config: infra/accelerate/zero2.yaml | zero3.yaml (DeepSpeed); "" = DDP
+
+closed_loop:              # the policy drives in the reactive synthetic world (stages/closed_loop.py, docs/closed-loop.md)
+  seed: 1000003           # scenario seed: must differ from common.seed (every training / test split is drawn from it)
+  episodes: 4             # held-out NAVSIM-style scenes 0..episodes-1 of that seed (one per intention at 4)
+  duration_s: 10.0        # policy control per episode, after a 1.5 s warm-up by the world's driver (4-frame history)
+  policies: [expert, constant_velocity, ego_mlp, grpo/p3]  # expert = the world's own driver; baselines; model folders
+  command_mix: {left: 0.25, right: 0.25, stop: 0.25, straight: 0.25}  # intentions of the scenes (turns, lights, queues, crossings)
+  gifs: 1                 # episodes per policy written as GIFs (camera + BEV with the plan)
+  penalties:              # driving score = route completion x prod(penalty ** count) (CARLA leaderboard values)
+    collision_pedestrian: 0.5  # per at-fault collision with a pedestrian or cyclist
+    collision_vehicle: 0.6     # per at-fault collision with a vehicle
+    red_light: 0.7             # per red light run

@@ -176,6 +176,12 @@ class _Stitcher:
         return (b[0] + o) * self.sx, b[1] * self.sy, (b[2] + o) * self.sx, b[3] * self.sy
 
 
+def stitch(images: dict[str, Image.Image]) -> Image.Image:
+    """The 672x168 model-input frame of one frame's CAM_L0, CAM_F0, CAM_R0 images (cropped, stitched, resized as
+    :func:`build_navsim` writes them; the closed loop builds its frames with it)."""
+    return _Stitcher({c: images[c].size for c in CAMERAS}).image(images)
+
+
 def default_label(split: str) -> str:
     """P3 split column of a navsim_logs folder: ``test`` (navtest is drawn from it) or ``train`` (trainval, mini).
 
