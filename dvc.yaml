@@ -345,3 +345,52 @@ stages:
       - ${common.reports_dir}/grpo/${grpo.variant}/curve.csv:
           x: step
           y: reward/total
+  closed_loop:  # beyond the paper: the policies drive the reactive synthetic world (docs/closed-loop.md)
+    cmd: python -m stages.closed_loop
+    deps:
+      - stages/closed_loop.py
+      - src/autodrive_p3/answer.py
+      - src/autodrive_p3/atomic.py
+      - src/autodrive_p3/boxes.py
+      - src/autodrive_p3/config.py
+      - src/autodrive_p3/data/common.py
+      - src/autodrive_p3/data/images.py
+      - src/autodrive_p3/data/keyobjects.py
+      - src/autodrive_p3/data/navsim.py
+      - src/autodrive_p3/data/occupancy.py
+      - src/autodrive_p3/data/prompts.py
+      - src/autodrive_p3/data/store.py
+      - src/autodrive_p3/evaluation
+      - src/autodrive_p3/frames.py
+      - src/autodrive_p3/metrics
+      - src/autodrive_p3/openai_client.py
+      - src/autodrive_p3/policy
+      - src/autodrive_p3/progress.py
+      - src/autodrive_p3/registry.py
+      - src/autodrive_p3/rewards
+      - src/autodrive_p3/tracking.py
+      - src/autodrive_p3/types.py
+      - src/autodrive_p3/world
+      - ${common.models_dir}/grpo/${grpo.variant}
+      - ${common.data_dir}/p3/navsim/samples.parquet
+    params:
+      - common.seed
+      - world.navsim
+      - world.supersample
+      - world.jpeg_quality
+      - build_data.jpeg_quality
+      - build_data.command.stop_distance_m
+      - evaluate.modes
+      - evaluate.generation
+      - evaluate.ego_mlp
+      - closed_loop
+    outs:
+      - ${common.reports_dir}/closed_loop/gifs:
+          cache: false
+      - ${common.reports_dir}/closed_loop/episodes.json:
+          cache: false
+      - ${common.reports_dir}/closed_loop/closed_loop.md:
+          cache: false
+    metrics:  # timings.json (wall clock) is written beside it, untracked, so reruns leave dvc.lock unchanged
+      - ${common.reports_dir}/closed_loop/metrics.json:
+          cache: false

@@ -484,3 +484,41 @@ def registry_rollback(
 
 if __name__ == "__main__":
     sys.exit(main())
+
+
+@app.command()
+def drive(
+    models: list[str] = typer.Argument(
+        ...,
+        help="policies that drive: expert, constant_velocity, ego_mlp, a model folder or a name under models_dir "
+        "(sft, grpo/p3), or a registry reference models:/<name>@<alias>",
+    ),
+    out: Path = typer.Option(..., help="folder for metrics.json, episodes.json, closed_loop.md and gifs/"),
+    episodes: int | None = typer.Option(None, help="held-out episodes (default: closed_loop.episodes)"),
+    samples: Path | None = typer.Option(
+        None, help="NAVSIM samples Parquet: ego_mlp's fit, a model's budget (default: <data_dir>/p3/navsim/...)"
+    ),
+    root: Path | None = typer.Option(None, help="where frame paths are relative to (default: the project root)"),
+    params: Path | None = typer.Option(None, help=PARAMS_HELP),
+) -> None:
+    """Closed loop: each policy drives the held-out episodes of the reactive synthetic world (the closed_loop
+    stage's own function, docs/closed-loop.md); prints the per-policy metrics as JSON."""
+    import dataclasses
+    import json
+
+    from autodrive_p3.config import load_params
+    from autodrive_p3.evaluation.closed_loop_run import run_closed_loop
+    from autodrive_p3.tracking import project_root
+
+    path = _params(params)
+    p = load_params(path)
+    if episodes is not None:
+        try:
+            p = dataclasses.replace(p, closed_loop=dataclasses.replace(p.closed_loop, episodes=episodes))
+        except ValueError as e:
+            raise typer.BadParameter(f"--episodes: {e}") from None
+    files = samples or Path(p.common.data_dir) / "p3" / "navsim" / "samples.parquet"
+    with contextlib.redirect_stdout(sys.stderr):
+        metrics = run_closed_loop(p, out, files, root or project_root(), tuple(models), params_file=path)
+    print(json.dumps(metrics, indent=2, sort_keys=True))
+    print(f"wrote {out / 'metrics.json'}, {out / 'closed_loop.md'} and {out / 'gifs'}", file=sys.stderr)

@@ -267,9 +267,10 @@ class Episode:
         """The evaluation sample of this moment (``data.navsim._frame_sample``'s fields, from the simulation)."""
         k, world = self.k, self.world()
         plan = navsim_to_answer(self.expert_plan(world))
-        hist_k = [k - DECISION_STEPS * j for j in range(HISTORY[SOURCE] - 1, -1, -1)]
+        past = [k - DECISION_STEPS * j for j in range(HISTORY[SOURCE] - 1, 0, -1)]  # step k is not recorded yet
         origin = tuple(self.state[:3])
-        history = navsim_to_answer(global_to_local(self.rec.ego[hist_k, :3], origin))[:, :2]
+        poses = np.vstack([self.rec.ego[past, :3], self.state[:3]])
+        history = navsim_to_answer(global_to_local(poses, origin))[:, :2]
         one_hot = driving_command(self.scene.ego.path, self.s, self.state[:3])
         command = COMMAND_ONE_HOT[int(np.argmax(one_hot))]
         if np.hypot(*plan[5, :2]) < self.params.build_data.command.stop_distance_m:
@@ -317,7 +318,6 @@ def drive(policy, name: str, params: Params, mode: str, history: bool = True, fr
     model folder), else for the first ``render_episodes`` (GIFs). ``history=False`` leaves the prompt's history out
     (the no_history variant). ``goals``: each episode's expert progress when already known (m).
     """
-    check_seed(params)
     reads_images = policy.perceives and name != "expert"
     episodes = []
     for i in range(params.closed_loop.episodes):

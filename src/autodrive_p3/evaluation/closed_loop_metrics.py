@@ -10,7 +10,8 @@ Per episode, over the control part (after the 1.5 s warm-up), at 10 Hz:
   a lane width of the centreline).
 * **route completion**: on-road progress along the route / the world's own expert's progress in the same time
   (CARLA: the part of the route driven off-road does not count), clipped to [0, 1]; 1 when the expert stands.
-  ``progress_ratio`` (unclipped, off-road included) is the progress against the expert.
+  ``progress_ratio`` (unclipped, off-road included) is the progress against the expert. Progress is the ego's
+  arc length along the route, counted only while the ego is within a lane width of it.
 * **time to collision**: at each decision, the ego and every actor ahead of it moved at constant velocity for
   0.25..3 s; the first overlap is the TTC; ``ttc_rate`` = share of decisions (ego moving) under 1 s.
 * **comfort**: NAVSIM v1.1's comfort checks (``metrics.navsim_comfort.comfort_v1``) on every 4 s window of the
@@ -128,7 +129,8 @@ def episode_metrics(ep, penalties: ClosedLoopPenaltiesConfig) -> dict[str, Any]:
     route = scene.ego.path
     s, d = route.project(ego[:, :2])
     on_route = np.abs(d) < LANE_WIDTH
-    ds = np.maximum(np.diff(s), 0.0)
+    # Progress counts only near the route: far from it, the nearest route point says nothing about the goal.
+    ds = np.where(on_route[1:] & on_route[:-1], np.maximum(np.diff(s), 0.0), 0.0)
     corners = ego_corners(ego)
     offroad = ~shapely.contains_xy(drivable_area(scene.map), corners[..., 0], corners[..., 1]).all(1)
     progress = float(np.sum(ds))
