@@ -79,9 +79,16 @@ def make_scene(knobs: WorldSourceConfig, seed: int, index: int) -> Scene:
     return generate_scene(knobs, SOURCE, seed, index, f"closed_loop_{seed}_{index:04d}")
 
 
-def expert_progress(knobs: WorldSourceConfig, seed: int, index: int) -> float:
+def episode_steps(params: Params) -> int:
+    """10 Hz steps of an episode: the warm-up and ``closed_loop.duration_s`` of control (the scene may be longer:
+    the world draws scenes of at least 7 s)."""
+    return WARMUP_STEPS + int(round(params.closed_loop.duration_s / DT))
+
+
+def expert_progress(params: Params, index: int) -> float:
     """Metres the world's own ego driver covers along the route in the control part of the episode (the goal)."""
-    log = simulate(make_scene(knobs, seed, index))
+    scene = make_scene(scenario_knobs(params), params.closed_loop.seed, index)
+    log = simulate(scene, extra_s=episode_steps(params) * DT - scene.duration_s)
     return float(log.ego_s[-1] - log.ego_s[WARMUP_STEPS])
 
 
@@ -108,8 +115,8 @@ class Episode:
         self.params, self.index = params, index
         knobs = scenario_knobs(params)
         self.scene = make_scene(knobs, params.closed_loop.seed, index)
-        self.goal_m = expert_progress(knobs, params.closed_loop.seed, index) if goal_m is None else goal_m
-        self.n_steps = int(round(self.scene.duration_s / DT))
+        self.goal_m = expert_progress(params, index) if goal_m is None else goal_m
+        self.n_steps = episode_steps(params)
         actors = self.scene.actors
         self.vcurves = [curvature_speed(a.path) if a.behaviour == "drive" else None for a in actors]
         self.held = [0.0] * len(actors)
@@ -311,18 +318,20 @@ class Drive:
 
 
 def drive(policy, name: str, params: Params, mode: str, history: bool = True, frames_dir: Path | None = None,
-          render_episodes: int = 0, goals: list[float] | None = None, progress=None) -> Drive:  # fmt: skip
+          render_episodes: int = 0, goals: list[float] | None = None, progress=None,
+          indices: list[int] | None = None) -> Drive:  # fmt: skip
     """Run ``params.closed_loop.episodes`` episodes with ``policy`` (``generate(samples, mode) -> [Generation]``).
 
+    ``indices``: the scene indices to drive instead of ``0..episodes-1`` (tests pick scenes by their cause).
     Frames are rendered (into ``frames_dir``) for every episode when the policy reads images (``perceives``: a
     model folder), else for the first ``render_episodes`` (GIFs). ``history=False`` leaves the prompt's history out
     (the no_history variant). ``goals``: each episode's expert progress when already known (m).
     """
     reads_images = policy.perceives and name != "expert"
     episodes = []
-    for i in range(params.closed_loop.episodes):
-        rendered = frames_dir is not None and (reads_images or i < render_episodes)
-        goal = goals[i] if goals is not None else None
+    for j, i in enumerate(indices if indices is not None else range(params.closed_loop.episodes)):
+        rendered = frames_dir is not None and (reads_images or j < render_episodes)
+        goal = goals[j] if goals is not None else None
         episodes.append(Episode(params, i, frames_dir / name.replace("/", "_") if rendered else None, goal))
     sim_s = policy_s = 0.0
     while True:

@@ -6,8 +6,8 @@ Per episode, over the control part (after the 1.5 s warm-up), at 10 Hz:
   unless the ego stands (< 0.1 m/s) or the other is behind the ego's rear bumper (it ran into the ego).
 * **drivable area**: a footprint corner outside the union of roadblocks, intersections and parking areas;
   ``offroad_rate`` = share of steps, ``offroad_events`` = times the ego left it.
-* **red lights**: the ego's front bumper crosses a route stop line while that light is red (on its route, within
-  a lane width of the centreline).
+* **red lights**: the ego's front bumper passes a route stop line by more than 1 m while that light is red (on
+  its route, within a lane width of the centreline); less is the tracker's creep coming to a stop.
 * **route completion**: on-road progress along the route / the world's own expert's progress in the same time
   (CARLA: the part of the route driven off-road does not count), clipped to [0, 1]; 1 when the expert stands.
   ``progress_ratio`` (unclipped, off-road included) is the progress against the expert. Progress is the ego's
@@ -37,6 +37,9 @@ from autodrive_p3.metrics.navsim_comfort import comfort_v1
 from autodrive_p3.world.roads import LANE_WIDTH, RoadMap
 
 STANDING_MPS = 0.1  # an ego slower than this is hit, it does not hit
+# A front bumper this far past a red stop line runs it: less is the creep of NAVSIM's tracker coming to a stop
+# (measured: the tracked expert stops 0.30-0.35 m past the line where the world's driver stops 0.43 m before it).
+RED_LIGHT_TOLERANCE_M = 1.0
 TTC_TAUS = np.arange(1, 13) * 0.25  # s
 TTC_THRESHOLD_S = 1.0
 COMFORT_WINDOW = navsim_sim.NUM_STEPS + 1  # 4 s of states, as the PDM scorer checks a proposal
@@ -138,7 +141,7 @@ def episode_metrics(ep, penalties: ClosedLoopPenaltiesConfig) -> dict[str, Any]:
     goal = ep.goal_m
     rc = 1.0 - float(offroad.mean()) if goal < 1.0 else min(1.0, onroad_progress / goal)
     # Red lights: the front bumper passes a route stop line while its light is red.
-    front = s + EGO_FRONT
+    front = s + EGO_FRONT - RED_LIGHT_TOLERANCE_M
     red = 0
     for s_line, light in scene.ego.stop_lines:
         states = rec.lights[light][start:]

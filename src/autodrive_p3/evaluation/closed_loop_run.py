@@ -33,7 +33,6 @@ from autodrive_p3.evaluation.closed_loop import (
     check_seed,
     drive,
     expert_progress,
-    scenario_knobs,
 )
 from autodrive_p3.evaluation.closed_loop_metrics import aggregate, ego_corners, episode_metrics
 from autodrive_p3.evaluation.run import make_policy, prompt_inputs, resolve_model
@@ -75,8 +74,7 @@ def run_closed_loop(params: Params, out: str | Path, samples: str | Path, root: 
     """
     check_seed(params, str(params_file))
     cfg, out = params.closed_loop, Path(out)
-    knobs = scenario_knobs(params)
-    goals = [expert_progress(knobs, cfg.seed, i) for i in range(cfg.episodes)]  # once, shared by every policy
+    goals = [expert_progress(params, i) for i in range(cfg.episodes)]  # once, shared by every policy
     frames_dir = out / ".frames"
     metrics, rows, timings = {}, [], {}
     for name in policies or cfg.policies:
