@@ -229,18 +229,23 @@ def _draw_polys(draw: ImageDraw.ImageDraw, cam: Camera, polys_cam: np.ndarray, c
     area = 0.5 * np.abs((u * np.roll(v, -1, 1) - np.roll(u, -1, 1) * v).sum(1))
     keep &= ~full | (area > 0.1)
     w_lim, h_lim = 4 * cam.width, 4 * cam.height
-    for i in np.flatnonzero(keep):
+    # Keep coordinates in a sane range for PIL (points very close to the near plane project far away). Clipped and
+    # turned into Python lists for all polygons at once: the per-polygon numpy calls were most of a frame's time.
+    flat = np.stack([np.clip(u, -w_lim, w_lim + cam.width), np.clip(v, -h_lim, h_lim + cam.height)], -1)
+    flat = flat.reshape(len(u), -1).tolist()
+    fills = [tuple(c) for c in colours.tolist()]
+    for i in np.flatnonzero(keep).tolist():
         if full[i]:
-            ui, vi = u[i], v[i]
+            pts = flat[i]
         else:
             poly = _clip_near(polys_cam[i])
             if len(poly) < 3:
                 continue
             ui = k[0, 0] * poly[:, 0] / poly[:, 2] + k[0, 2]
             vi = k[1, 1] * poly[:, 1] / poly[:, 2] + k[1, 2]
-        # Keep coordinates in a sane range for PIL (points very close to the near plane project far away).
-        pts = np.stack([np.clip(ui, -w_lim, w_lim + cam.width), np.clip(vi, -h_lim, h_lim + cam.height)], 1)
-        draw.polygon(list(map(tuple, pts.tolist())), fill=tuple(colours[i].tolist()))
+            pts = np.stack([np.clip(ui, -w_lim, w_lim + cam.width), np.clip(vi, -h_lim, h_lim + cam.height)], 1)
+            pts = pts.reshape(-1).tolist()
+        draw.polygon(pts, fill=fills[i])
 
 
 # Faces of a box as corner indices (box_corners order: bottom 0-3, top 4-7) with their outward normal in the
