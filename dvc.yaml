@@ -387,6 +387,8 @@ stages:
     outs:
       - ${common.reports_dir}/closed_loop/gifs:
           cache: false
+      - ${common.reports_dir}/closed_loop/all_metrics.json:  # every aggregate; the headline is the DVC metric
+          cache: false
       - ${common.reports_dir}/closed_loop/episodes.json:
           cache: false
       - ${common.reports_dir}/closed_loop/closed_loop.md:

@@ -7,7 +7,8 @@ bicycle, and the other agents react (``autodrive_p3.evaluation.closed_loop``, do
 
 Reads:  ${common.data_dir}/p3/navsim/samples.parquet (train: ego_mlp's fit and a model's generation budget),
         the model folders of ``closed_loop.policies`` under ${common.models_dir}
-Writes: reports/closed_loop/{metrics.json (DVC metrics, per policy), episodes.json, closed_loop.md (the table),
+Writes: reports/closed_loop/{metrics.json (DVC metrics: the headline per policy), all_metrics.json, episodes.json,
+        closed_loop.md (the table),
         timings.json (wall clock, untracked), gifs/<policy>_e<episode>.gif} (+ MLflow)
 Run:    dvc repro closed_loop   (or: python -m stages.closed_loop; one policy: autodrive-p3 drive MODEL)
 """
@@ -28,7 +29,7 @@ def main(params: Params) -> dict[str, float]:
     with start_run(params.tracking, "closed_loop", logged) as t:
         metrics = flatten(run_closed_loop(params, out, samples))
         t.log_metrics(metrics)
-        for name in ("metrics.json", "episodes.json", "closed_loop.md"):
+        for name in ("metrics.json", "all_metrics.json", "episodes.json", "closed_loop.md"):
             t.log_artifact(out / name)
         for gif in sorted((out / "gifs").glob("*.gif")):
             t.log_artifact(gif, "gifs")

@@ -34,7 +34,8 @@ def test_closed_loop_stage_and_drive_command(tmp_path, monkeypatch, capsys):
     assert set(report) == set(cfg.policies)
     assert flat["expert.driving_score"] == report["expert"]["driving_score"] >= 0.95
     # 4 new tokens cannot make a six-tag answer: the base model falls back to constant velocity every time
-    assert report["base"]["unparsable_rate"] == 1.0 and report["base"]["decisions"] == 8
+    full = json.loads((out / "all_metrics.json").read_text())
+    assert report["base"]["unparsable_rate"] == 1.0 and full["base"]["decisions"] == 8 and len(report["base"]) == 12
     assert report["base"]["driving_score"] == report["constant_velocity"]["driving_score"]
     for key in ("driving_score", "route_completion", "collisions_per_km", "red_light_violations", "offroad_rate",
                 "episodes"):  # fmt: skip
@@ -54,5 +55,5 @@ def test_closed_loop_stage_and_drive_command(tmp_path, monkeypatch, capsys):
     path.write_text(yaml.safe_dump(json.loads(json.dumps(to_dict(params)))))
     capsys.readouterr()
     assert cli(["drive", "constant_velocity", "--params", str(path), "--out", str(tmp_path / "cli")]) == 0
-    assert json.loads(capsys.readouterr().out) == {"constant_velocity": report["constant_velocity"]}
+    assert json.loads(capsys.readouterr().out) == {"constant_velocity": full["constant_velocity"]}
     assert cli(["drive", "expert", "--params", str(path), "--out", str(tmp_path / "cli"), "--episodes", "0"]) == 2

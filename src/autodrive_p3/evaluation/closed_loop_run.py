@@ -6,7 +6,8 @@ The ``closed_loop`` stage and ``autodrive-p3 drive`` both call :func:`run_closed
 as evaluation does (``evaluation.run.resolve_model`` and ``make_policy``: its trained mode, its derived
 generation budget, a GRPO variant's prompt inputs).
 
-Writes under ``out``: ``metrics.json`` (per policy: :func:`closed_loop_metrics.aggregate`), ``episodes.json``
+Writes under ``out``: ``metrics.json`` (per policy: the :data:`HEADLINE` of :func:`closed_loop_metrics.aggregate`),
+``all_metrics.json`` (all of it), ``episodes.json``
 (every episode's metrics), ``closed_loop.md`` (the table), ``timings.json`` (wall clock: not a DVC metric, so
 identical results leave dvc.lock unchanged) and ``gifs/<policy>_e<episode>.gif`` (camera + BEV with the plan).
 """
@@ -39,6 +40,12 @@ from autodrive_p3.evaluation.run import make_policy, prompt_inputs, resolve_mode
 from autodrive_p3.tracking import write_metrics
 from autodrive_p3.world.sim import DT
 
+# The DVC metric per policy (every aggregate is in all_metrics.json, every episode in episodes.json)
+HEADLINE = (
+    "driving_score", "route_completion", "infraction_penalty", "progress_ratio", "collisions_per_km",
+    "collisions_at_fault_per_km", "red_light_violations", "offroad_rate", "ttc_rate", "comfort_rate",
+    "unparsable_rate", "episodes",
+)  # fmt: skip
 TABLE_COLUMNS = (
     ("driving_score", "DS", "{:.3f}"), ("route_completion", "RC", "{:.3f}"),
     ("infraction_penalty", "IP", "{:.3f}"), ("progress_ratio", "progress/expert", "{:.2f}"),
@@ -90,7 +97,8 @@ def run_closed_loop(params: Params, out: str | Path, samples: str | Path, root: 
         for ep in run.episodes[: cfg.gifs]:
             write_gif(ep, out / "gifs" / f"{name.replace('/', '_')}_e{ep.index:04d}.gif")
     shutil.rmtree(frames_dir, ignore_errors=True)
-    write_metrics(out / "metrics.json", metrics)
+    write_metrics(out / "metrics.json", {name: {k: m[k] for k in HEADLINE} for name, m in metrics.items()})
+    write_metrics(out / "all_metrics.json", metrics)
     write_text(out / "episodes.json", json.dumps(rows, indent=1, sort_keys=True) + "\n")
     write_text(out / "timings.json", json.dumps(timings, indent=2, sort_keys=True) + "\n")
     write_text(out / "closed_loop.md", table(metrics, params))
