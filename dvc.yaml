@@ -172,6 +172,8 @@ stages:
       - ${common.models_dir}/base
       - ${common.models_dir}/sft
       - ${common.models_dir}/grpo/${grpo.variant}
+      - ${common.models_dir}/distill/fast
+      - ${common.models_dir}/distill/detailed
       - ${common.data_dir}/p3/nuscenes/samples.parquet
       - ${common.data_dir}/p3/nuscenes/occupancy.parquet
       - ${common.data_dir}/p3/navsim/samples.parquet
@@ -218,6 +220,8 @@ stages:
       - ${common.reports_dir}/evaluate/metrics.json
       - ${common.models_dir}/sft
       - ${common.models_dir}/grpo/${grpo.variant}
+      - ${common.models_dir}/distill/fast
+      - ${common.models_dir}/distill/detailed
       - ${common.data_dir}/p3/nuscenes/samples.parquet
       - ${common.data_dir}/p3/nuscenes/occupancy.parquet
       - ${common.data_dir}/p3/navsim/samples.parquet
@@ -345,3 +349,54 @@ stages:
       - ${common.reports_dir}/grpo/${grpo.variant}/curve.csv:
           x: step
           y: reward/total
+  distill:  # rejection-sampling distillation of the P3-GRPO model: distill@fast, distill@detailed (docs/thinking-modes.md)
+    foreach: [fast, detailed]
+    do:
+      cmd: python -m stages.distill ${item}
+      deps:
+        - stages/distill.py
+        - src/autodrive_p3/answer.py
+        - src/autodrive_p3/atomic.py
+        - src/autodrive_p3/boxes.py
+        - src/autodrive_p3/config.py
+        - src/autodrive_p3/data/ego_motion.py
+        - src/autodrive_p3/data/keyobjects.py
+        - src/autodrive_p3/data/prompts.py
+        - src/autodrive_p3/data/sources.py
+        - src/autodrive_p3/data/store.py
+        - src/autodrive_p3/frames.py
+        - src/autodrive_p3/metrics
+        - src/autodrive_p3/openai_client.py
+        - src/autodrive_p3/policy
+        - src/autodrive_p3/rewards
+        - src/autodrive_p3/tracking.py
+        - src/autodrive_p3/training/distill.py
+        - src/autodrive_p3/training/publish.py
+        - src/autodrive_p3/training/resume.py
+        - src/autodrive_p3/training/settings.py
+        - src/autodrive_p3/training/sft.py
+        - src/autodrive_p3/types.py
+        - ${common.models_dir}/grpo/${grpo.variant}
+        - ${common.data_dir}/p3/nuscenes/samples.parquet
+        - ${common.data_dir}/p3/nuscenes/cot.parquet  # a detailed teacher's prompts and budget
+        - ${common.data_dir}/p3/navsim/samples.parquet  # distill.sources may add NAVSIM
+        - ${common.data_dir}/p3/navsim/cot.parquet
+      params:
+        - common.seed
+        - distill
+        - rewards
+        - grpo.variant
+        - evaluate.navsim_cases
+      outs:
+        - ${common.models_dir}/distill/${item}
+        - ${common.models_dir}/distill-checkpoints/${item}:
+            persist: true
+            cache: false
+      metrics:
+        - ${common.reports_dir}/distill/${item}/metrics.json:
+            cache: false
+      plots:
+        - ${common.reports_dir}/distill/${item}/curve.csv:
+            x: step
+            y: loss
+            cache: false

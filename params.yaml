@@ -150,7 +150,7 @@ sft:
     dataloader_num_workers: 0
 
 evaluate:
-  models: [base, sft, grpo/p3, constant_velocity, ego_mlp, gt]  # folders under models_dir (grpo/<grpo.variant>), or the baselines
+  models: [base, sft, grpo/p3, distill/fast, constant_velocity, ego_mlp, gt]  # folders under models_dir (grpo/<grpo.variant>, distill/<mode>), or the baselines
   benchmarks: [nuscenes, navsim]
   modes: [fast, detailed] # each model folder is scored in those of these modes it was trained for (p3_mode.json);
                           #   the untrained base in its neighbours' modes; reports/evaluate/runtime.md per mode
@@ -247,6 +247,40 @@ grpo:
     vllm_mode: server     # server: a separate vLLM process (infra/vllm); colocate: same process
     vllm_server_host: 127.0.0.1
     vllm_server_port: 8000
+
+distill:                  # rejection-sampling distillation, DVC stages distill@fast / distill@detailed (stages/distill.py)
+  modes: [fast]           # the students trained (distill@<mode>; one not listed writes only skipped.json). The
+                          #   embedded default trains the fast chain (docs/thinking-modes.md: its detailed SFT is
+                          #   ~7x slower here); a detailed chain: sft.mode detailed and [fast, detailed]
+  sources: [nuscenes]     # benchmarks whose train prompts the P3-GRPO model (models/grpo/<grpo.variant>) answers
+  max_train_samples: 8    # prompts per source; 0 = the whole train split
+  samples_per_prompt: 4   # K answers drawn per prompt, in the teacher's trained mode (its p3_mode.json)
+  threshold: 0.3          # kept: the answer parses and its normalized P3 reward (weighted rewards / the weights of
+                          #   the terms that apply: 0..1, format alone 0.1 on nuScenes) is at least this
+  temperature: 0.7        # teacher sampling (as grpo.trainer.temperature: the tiny model's answers still parse)
+  top_p: 1.0
+  max_new_tokens: 0       # 0 = derived: longest train answer in the teacher's mode + 25 % (policy/budget.py)
+  batch_size: 8           # prompts per generate call
+  trainer:                # trl.SFTConfig verbatim for the student, which starts from the P3-GRPO model
+    learning_rate: 1.0e-3 # tiny model; paper scale: like SFT's 2e-5
+    lr_scheduler_type: cosine
+    warmup_steps: 2
+    num_train_epochs: 2   # over the kept answers (fast: think sections emptied; detailed: whole)
+    max_steps: -1         # > 0 overrides the epochs
+    per_device_train_batch_size: 2
+    gradient_accumulation_steps: 1
+    optim: adamw_torch
+    weight_decay: 0.0
+    max_grad_norm: 1.0
+    max_length: null      # never truncate: visual tokens sit in the prompt
+    logging_steps: 1
+    save_strategy: steps
+    save_steps: 10        # checkpoints in models/distill-checkpoints/<mode>: a rerun resumes from the last
+    save_total_limit: 2
+    bf16: false           # paper scale: true
+    activation_checkpointing: false  # paper scale: true
+    dataloader_pin_memory: false  # CPU default (paper scale: true)
+    dataloader_num_workers: 0
 
 register:                 # the model registry (stages/register.py, docs/registry.md): one registered model per
                           #   benchmark and mode, <tracking.registered_model>-<benchmark>-<mode>

@@ -11,11 +11,13 @@ build_data:                # real datasets, symlinked into the repo (DVC deps mu
     train: trainval
     test: test
 evaluate:
+  models: [base, sft, grpo/p3, distill/fast, distill/detailed, constant_velocity, ego_mlp, gt]
   navsim_cases: real/navsim/metric_cases  # p3-metric-case/1 JSONL made from the navsim metric cache (metrics/navsim_adapter.py)
 model:
   base: /models/Qwen2.5-VL-3B-Instruct  # a LOCAL folder (checked by base_model, linked into models/base); edit the path
 sft:
   sources: [nuscenes]     # one model per benchmark (paper); run again with [navsim] and num_train_epochs 2
+  mode: detailed          # the paper's chain: SFT on the P3-CoT, P3-GRPO in detailed mode, then distill@fast / @detailed
   text_warmup:
     steps: 0              # Qwen2.5-VL-3B-Instruct already writes JSON; the warm-up is for the random tiny model
   trainer:                # paper Table "hyperparameters", cold start: AdamW, lr 2e-5, batch 8, 1 epoch nuScenes
@@ -41,12 +43,23 @@ grpo:
     gradient_accumulation_steps: 4  # x 8 GPUs = 256 completions (32 prompts x 8) per optimizer step
     num_train_epochs: 5   # nuScenes 5, NAVSIM 10
     max_steps: -1
-    max_completion_length: 1024  # fast mode; detailed P3-CoT: 2048
+    max_completion_length: 2048  # the detailed P3-CoT (sft.mode detailed); fast mode: 1024
     bf16: true
     activation_checkpointing: true
     dataloader_pin_memory: true
     save_steps: 50
     use_vllm: false       # video prompts: HF rollouts (TRL's vLLM client carries images only, docs/grpo.md)
+distill:                  # the paper's two versions from the P3-GRPO model (needs sft.mode: detailed for the detailed one)
+  modes: [fast, detailed]
+  max_train_samples: 0
+  trainer:
+    learning_rate: 2.0e-5 # as the cold-start SFT
+    per_device_train_batch_size: 1
+    num_train_epochs: 1
+    bf16: true
+    activation_checkpointing: true
+    dataloader_pin_memory: true
+    save_steps: 500
 launch:                   # 8 GPUs per node, DeepSpeed ZeRO-2 (ZeRO-3: infra/accelerate/zero3.yaml); nodes, rank and the
   num_processes: 8        #   rendezvous address come from the job (P3_NUM_MACHINES, P3_MACHINE_RANK, ...; docs/multi-node.md)
   config: infra/accelerate/zero2.yaml

@@ -33,3 +33,6 @@ grpo:
     max_completion_length: 32
 evaluate:
   max_samples: 3
+distill:
+  modes: []              # no distillation in the multi-seed study (P3-09: its 2-hour budget; the variants
+                          #   without history or video have no full-prompt teacher)

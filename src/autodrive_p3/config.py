@@ -434,6 +434,49 @@ class SFTConfig:
 
 
 @dataclass(frozen=True)
+class DistillConfig:
+    """Rejection-sampling distillation (stages ``distill@fast`` / ``distill@detailed``, stages/distill.py).
+
+    The P3-GRPO model (``models/grpo/<grpo.variant>``) answers each train prompt ``samples_per_prompt`` times in
+    its trained mode; an answer is kept when it parses and its normalized P3 reward (the weighted reward over the
+    weights of the terms that apply, in [0, 1]) is at least ``threshold``. A student that starts from the same model
+    is then fine-tuned on the kept answers (``trainer``: ``trl.SFTConfig`` verbatim): fast with the think sections
+    emptied, detailed whole.
+    """
+
+    # the students trained; dvc.yaml's distill@<mode> of a mode not listed only records that it was skipped
+    modes: tuple[Literal["fast", "detailed"], ...]
+    sources: tuple[str, ...]  # benchmarks whose train prompts are sampled (NAVSIM adds the PDMS reward term)
+    max_train_samples: int  # prompts per source; 0 = the whole train split
+    samples_per_prompt: int  # K answers drawn per prompt
+    threshold: float  # kept: normalized reward >= this (in [0, 1])
+    temperature: float  # sampling temperature of the teacher (> 0)
+    top_p: float
+    max_new_tokens: int  # 0 = derived from the train answers in the teacher's mode (policy/budget.py)
+    batch_size: int  # prompts per generate call
+    trainer: dict[str, Any]
+
+    def __post_init__(self) -> None:
+        if len(set(self.modes)) != len(self.modes):
+            raise ValueError(f"modes must be fast / detailed without repeats, got {list(self.modes)}")
+        if not self.sources or any(s not in ("nuscenes", "navsim") for s in self.sources):
+            raise ValueError(f"sources must be a non-empty subset of [nuscenes, navsim], got {list(self.sources)}")
+        if self.max_train_samples < 0 or self.max_new_tokens < 0:
+            raise ValueError("max_train_samples and max_new_tokens must be >= 0 (0 = all / derived)")
+        if self.samples_per_prompt < 1 or self.batch_size < 1:
+            raise ValueError(
+                f"samples_per_prompt and batch_size must be >= 1, got {self.samples_per_prompt}, {self.batch_size}"
+            )
+        if not 0.0 <= self.threshold <= 1.0:
+            raise ValueError(f"threshold must be in [0, 1] (a normalized reward), got {self.threshold}")
+        if not self.temperature > 0 or not 0 < self.top_p <= 1:
+            raise ValueError(f"temperature must be > 0 and top_p in (0, 1], got {self.temperature}, {self.top_p}")
+        for key in ("output_dir", "dataset_kwargs", "remove_unused_columns", "report_to", "seed"):
+            if key in self.trainer:
+                raise ValueError(f"trainer.{key} is set by the stage; remove it from params")
+
+
+@dataclass(frozen=True)
 class GenerationConfig:
     """How a policy answers: backend, sampling (greedy when temperature is 0), batching / concurrency."""
 
@@ -608,6 +651,7 @@ class Params:
     evaluate: EvaluateConfig
     cot: CotConfig
     grpo: GRPOConfig
+    distill: DistillConfig
     register: RegisterConfig
     launch: LaunchConfig = LaunchConfig()  # how training stages start (one process / accelerate + DeepSpeed)
     # Stage sections are added here as stages land; params.yaml and this class must agree key for key.

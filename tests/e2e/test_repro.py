@@ -1,8 +1,8 @@
 """The whole pipeline: `dvc repro` on the embedded default, in a fresh copy of the repository.
 
 This is the README's `make repro` minus the install: every stage of dvc.yaml runs for real (world -> build_data ->
-cot -> dataset_report, base_model -> sft -> evaluate, grpo), on the shipped params.yaml, with a throwaway MLflow
-store. A second `dvc repro` must then have nothing to do.
+cot -> dataset_report, base_model -> sft -> grpo -> distill@fast -> evaluate -> register -> report), on the shipped
+params.yaml, with a throwaway MLflow store. A second `dvc repro` must then have nothing to do.
 """
 
 from __future__ import annotations
@@ -74,6 +74,11 @@ def test_dvc_repro_runs_every_stage(repro):
     assert first.returncode == 0, first.stdout[-3000:] + first.stderr[-3000:]
     stages = [line.split("'")[1] for line in first.stdout.splitlines() if line.startswith("Running stage")]
     assert {"world", "build_data", "cot", "dataset_report", "base_model", "sft", "evaluate", "grpo"} <= set(stages)
+    # rejection-sampling distillation: the fast student is trained and scored; detailed is left out of distill.modes
+    assert {"distill@fast", "distill@detailed"} <= set(stages)
+    distilled = json.loads((repo / "reports/distill/fast/metrics.json").read_text())
+    assert 0 < distilled["kept_fraction"] <= 1 and distilled["reward_mean_kept"] >= distilled["reward_mean_all"]
+    assert json.loads((repo / "reports/distill/detailed/metrics.json").read_text()) == {"skipped": 1.0}
     metrics = json.loads((repo / "reports/evaluate/metrics.json").read_text())
     assert {"sft", "constant_velocity", "gt"} <= set(metrics)
     assert {"nuscenes", "navsim"} <= set(metrics["gt"])
@@ -86,6 +91,7 @@ def test_dvc_repro_runs_every_stage(repro):
     assert not [k for k in metrics if "@" in k]
     runtime = (repo / "reports/evaluate/runtime.md").read_text()
     assert "| sft | fast |" in runtime and "| grpo/p3 | fast |" in runtime and "| base | fast |" in runtime
+    assert "| distill/fast | fast |" in runtime
     assert {"register", "report"} <= set(stages)
 
 
@@ -98,7 +104,7 @@ def test_first_repro_registers_and_promotes(repro):
     assert set(decision["registered_models"]) == {"autodrive-p3-nuscenes-fast", "autodrive-p3-navsim-fast"}
     for name, entry in decision["registered_models"].items():
         outcomes = {c["model"]: c["outcome"] for c in entry["candidates"]}
-        assert set(outcomes) == {"sft", "grpo/p3"}, name
+        assert set(outcomes) == {"sft", "grpo/p3", "distill/fast"}, name
         assert outcomes["sft"] == "promoted", entry
         assert entry["aliases"]["champion"] == "1"
     paper = (repo / "reports/paper/README.md").read_text()

@@ -21,7 +21,7 @@ def test_checkout_restores_the_predictions(tmp_path):
     write_eval_fixture(repo)
     for bench in ("nuscenes", "navsim"):  # a dep of the stage (the detailed-mode budget); fast mode never reads it
         shutil.copy(repo / f"data/p3/{bench}/samples.parquet", repo / f"data/p3/{bench}/cot.parquet")
-    for model in ("base", "sft", "grpo/p3"):  # the stage's deps; the baselines below answer, no model loads
+    for model in ("base", "sft", "grpo/p3", "distill/fast", "distill/detailed"):  # the deps; baselines answer
         (repo / "models" / model).mkdir(parents=True)
         (repo / "models" / model / "config.json").write_text("{}")
     params = yaml.safe_load((repo / "params.yaml").read_text())

@@ -61,6 +61,11 @@ def resolve_model(model: str, models_dir: str | Path, tracking_uri: str | None =
         ref = resolve_reference(model, models_dir, tracking_uri)
         return ref.model, ref.path
     for folder in (Path(model), Path(models_dir) / model):
+        if (folder / "skipped.json").is_file():  # a distill@<mode> left out of distill.modes (stages/distill.py)
+            import json
+
+            reason = json.loads((folder / "skipped.json").read_text()).get("reason", "not trained")
+            raise FileNotFoundError(f"{model}: no model in {folder}/ ({reason}): remove it from evaluate.models")
         if (folder / "config.json").is_file():
             try:
                 return folder.resolve().relative_to(Path(models_dir).resolve()).as_posix(), folder

@@ -35,7 +35,7 @@ from transformers import TrainerCallback
 from trl import SFTTrainer
 
 from autodrive_p3.answer import Mode, target_text
-from autodrive_p3.data.prompts import encode, messages
+from autodrive_p3.data.prompts import encode, encode_clips, load_frames, messages
 from autodrive_p3.training.resume import ExactResumeMixin
 from autodrive_p3.training.settings import process_group_settings
 from autodrive_p3.types import Sample
@@ -43,13 +43,15 @@ from autodrive_p3.types import Sample
 IGNORE = -100
 
 
-def answer_labels(tokenizer, ids: list[int], sample: Sample, mode: Mode) -> list[int]:
+def answer_labels(tokenizer, ids: list[int], sample: Sample, mode: Mode, target: str | None = None) -> list[int]:
     """Labels of a whole conversation's token ``ids``: the answer and its ``<|im_end|>``, IGNORE elsewhere.
 
-    The conversation must end with exactly the answer as it tokenizes on its own, then the template's final line
-    break (not trained); anything else is an error naming the sample.
+    The answer is ``target`` when given (a distillation target: a teacher's answer), else the sample's own
+    :func:`answer.target_text`. The conversation must end with exactly the answer as it tokenizes on its own, then
+    the template's final line break (not trained); anything else is an error naming the sample.
     """
-    answer = tokenizer(target_text(sample, mode) + tokenizer.eos_token, add_special_tokens=False).input_ids
+    text = target_text(sample, mode) if target is None else target
+    answer = tokenizer(text + tokenizer.eos_token, add_special_tokens=False).input_ids
     tail = tokenizer("\n", add_special_tokens=False).input_ids  # after the final <|im_end|>
     start = len(ids) - len(answer) - len(tail)
     if ids[start : start + len(answer)] != answer or ids[len(ids) - len(tail) :] != tail:
@@ -60,7 +62,11 @@ def answer_labels(tokenizer, ids: list[int], sample: Sample, mode: Mode) -> list
 
 
 class P3Collator:
-    """Sample rows -> model inputs with answer-only labels. ``root``: where the frame paths are relative to."""
+    """Sample rows -> model inputs with answer-only labels. ``root``: where the frame paths are relative to.
+
+    A row with a ``target`` column (:func:`build_trainer`'s ``targets``) trains on that answer text instead of the
+    sample's labels: the distillation stage's kept teacher answers go through this same path.
+    """
 
     def __init__(self, processor, mode: Mode, root: str | Path = ".") -> None:
         self.processor = processor
@@ -68,13 +74,25 @@ class P3Collator:
         self.root = root
         self.pad_id = processor.tokenizer.pad_token_id
 
-    def encode_one(self, sample: Sample) -> dict[str, torch.Tensor]:
-        batch = encode(self.processor, [sample], self.mode, self.root, with_answer=True)
-        labels = answer_labels(self.processor.tokenizer, batch["input_ids"][0].tolist(), sample, self.mode)
+    def encode_one(self, sample: Sample, target: str | None = None) -> dict[str, torch.Tensor]:
+        if target is None:
+            batch = encode(self.processor, [sample], self.mode, self.root, with_answer=True)
+        else:
+            conv = [*messages(sample, self.mode), {"role": "assistant", "content": [{"type": "text", "text": target}]}]
+            batch = encode_clips(self.processor, [conv], [load_frames(sample, self.root)], generation=False)
+        ids = batch["input_ids"][0].tolist()
+        labels = answer_labels(self.processor.tokenizer, ids, sample, self.mode, target)
         return {**{k: v for k, v in batch.items()}, "labels": torch.tensor([labels])}
 
     def __call__(self, rows: list[dict[str, Any]]) -> dict[str, torch.Tensor]:
-        parts = [self.encode_one(r if isinstance(r, Sample) else Sample.from_row(r)) for r in rows]
+        parts = []
+        for r in rows:
+            if isinstance(r, Sample):
+                parts.append(self.encode_one(r))
+            else:
+                row = dict(r)
+                target = row.pop("target", None)
+                parts.append(self.encode_one(Sample.from_row(row), target))
         width = max(p["input_ids"].shape[1] for p in parts)
 
         def pad(key: str, value: int) -> torch.Tensor:
@@ -280,12 +298,21 @@ def build_trainer(
     seed: int,
     root: str | Path = ".",
     callbacks: list | None = None,
+    targets: list[str] | None = None,
 ):
-    """An ``SFTTrainer`` over ``samples`` with :class:`P3Collator`; ``trainer_cfg`` fills ``trl.SFTConfig``."""
+    """An ``SFTTrainer`` over ``samples`` with :class:`P3Collator`; ``trainer_cfg`` fills ``trl.SFTConfig``.
+
+    ``targets`` (one per sample): the answer texts to train on instead of the samples' labels (distillation).
+    """
     from datasets import Dataset
 
     args = sft_args(trainer_cfg, output_dir, seed)
-    dataset = Dataset.from_list([s.to_row() for s in samples])
+    rows = [s.to_row() for s in samples]
+    if targets is not None:
+        if len(targets) != len(samples):
+            raise ValueError(f"{len(targets)} targets for {len(samples)} samples")
+        rows = [{**r, "target": t} for r, t in zip(rows, targets, strict=True)]
+    dataset = Dataset.from_list(rows)
     return P3SFTTrainer(
         model=model,
         args=args,
