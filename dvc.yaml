@@ -399,18 +399,17 @@ stages:
       - evaluate.generation
       - evaluate.ego_mlp
       - closed_loop
-    outs:
-      - ${common.reports_dir}/closed_loop/gifs:
+    outs:  # cached: dvc checkout restores them after a failed run (P3-13)
+      - ${common.reports_dir}/closed_loop/gifs
+      - ${common.reports_dir}/closed_loop/all_metrics.json  # every aggregate; the headline is the DVC metric
+      - ${common.reports_dir}/closed_loop/episodes.json
+      - ${common.reports_dir}/closed_loop/closed_loop.md:  # git-tracked, replaced only when the stage succeeds
           cache: false
-      - ${common.reports_dir}/closed_loop/all_metrics.json:  # every aggregate; the headline is the DVC metric
-          cache: false
-      - ${common.reports_dir}/closed_loop/episodes.json:
-          cache: false
-      - ${common.reports_dir}/closed_loop/closed_loop.md:
-          cache: false
+          persist: true
     metrics:  # timings.json (wall clock) is written beside it, untracked, so reruns leave dvc.lock unchanged
       - ${common.reports_dir}/closed_loop/metrics.json:
           cache: false
+          persist: true
   distill:  # rejection-sampling distillation of the P3-GRPO model: distill@fast, distill@detailed (docs/thinking-modes.md)
     foreach: [fast, detailed]
     do:
