@@ -34,6 +34,7 @@ def light(tmp_path, monkeypatch):
     write_trained_mode(teacher, ["detailed"], "grpo.mode")
     cfg = dataclasses.replace(
         params.distill,
+        modes=("fast", "detailed"),  # the default trains only the fast student (the embedded chain is fast)
         sources=("nuscenes",),
         samples_per_prompt=2,
         threshold=0.5,
