@@ -9,6 +9,12 @@ the workspace and the next point inherits it: the KL points trained with the las
 evaluate run logs the ``grpo`` and ``rewards`` params it evaluated, so MLflow's compare view lines weights and
 KL up against the metrics.
 
+The committed params are a point too (the paper's 1:2:2:5 with beta 0.01): with nothing changed DVC would find
+every stage cached and run nothing for it, so that point runs with ``--force --downstream grpo``: GRPO and every
+stage after it rerun into the sweep experiment, the upstream stages (world, data, SFT) come from the DVC cache (run
+``dvc repro`` once first). The beta point that equals it (the committed beta with the committed weights) is the
+same experiment and runs once, as the weight point.
+
 Run::
 
     python -m flows.sweep                                  # the paper's weights 1:2:2:5, 1:1:1:7 + the KL sweep
@@ -32,25 +38,52 @@ BETAS = (0.0, 0.001, 0.01, 0.04)
 COMPONENTS = ("format", "perception", "prediction", "planning")
 
 
-def sweep_points(weights=WEIGHTS, betas=BETAS, experiment: str = "autodrive-p3-grpo-sweep") -> list[list[str]]:
+def sweep_points(
+    weights=WEIGHTS,
+    betas=BETAS,
+    experiment: str = "autodrive-p3-grpo-sweep",
+    committed: tuple[tuple[float, ...], float] | None = None,
+) -> list[list[str]]:
     """``dvc exp run`` argument lists: one per weight set (beta from params), one per beta (weights from params).
+
+    ``committed`` is (weights, beta) of params.yaml: the point equal to it is forced from ``grpo`` on (DVC would
+    skip it as cached) and listed once (its beta twin is left out).
 
     >>> pts = sweep_points(weights=[(1, 1, 1, 7)], betas=[0.0])
     >>> pts[0][:5]
     ['exp', 'run', '--temp', '-n', 'grpo-w1-1-1-7']
     >>> pts[1][-1]
     'grpo.trainer.beta=0.0'
+    >>> pts = sweep_points(weights=[(1, 2, 2, 5)], betas=[0.0, 0.01], committed=((1, 2, 2, 5), 0.01))
+    >>> [p[4] for p in pts], pts[0][-3:]
+    (['grpo-w1-2-2-5', 'grpo-beta0'], ['--force', '--downstream', 'grpo'])
     """
+    same_w = tuple(map(float, committed[0])) if committed is not None else None
+    same_b = float(committed[1]) if committed is not None else None
     out = []
     for w in weights:
         name = "grpo-w" + "-".join(f"{x:g}" for x in w)
         sets = [f"rewards.weights.{c}={x}" for c, x in zip(COMPONENTS, w, strict=True)]
-        out.append(["exp", "run", "--temp", "-n", name, "-S", f"tracking.experiment={experiment}", *_flags(sets)])
+        force = ["--force", "--downstream", "grpo"] if tuple(map(float, w)) == same_w else []
+        out.append(["exp", "run", "--temp", "-n", name, "-S", f"tracking.experiment={experiment}", *_flags(sets),
+                    *force])  # fmt: skip
     for b in betas:
+        if float(b) == same_b and same_w in {tuple(map(float, w)) for w in weights}:
+            continue  # the committed point, already run as its weight point
         sets = [f"grpo.trainer.beta={float(b)}"]
         name = f"grpo-beta{b:g}"
-        out.append(["exp", "run", "--temp", "-n", name, "-S", f"tracking.experiment={experiment}", *_flags(sets)])
+        force = ["--force", "--downstream", "grpo"] if float(b) == same_b else []
+        out.append(["exp", "run", "--temp", "-n", name, "-S", f"tracking.experiment={experiment}", *_flags(sets),
+                    *force])  # fmt: skip
     return out
+
+
+def committed_point(root: Path = REPO_ROOT) -> tuple[tuple[float, ...], float]:
+    """(weights, beta) of the repository's params.yaml (format, perception, prediction, planning; grpo beta)."""
+    from autodrive_p3.config import load_params
+
+    params = load_params(root / "params.yaml")
+    return tuple(float(getattr(params.rewards.weights, c)) for c in COMPONENTS), float(params.grpo.trainer["beta"])
 
 
 def _flags(sets: list[str]) -> list[str]:
@@ -71,7 +104,7 @@ def run_point(args: list[str], root: Path = REPO_ROOT) -> str:
 @flow(name="autodrive-p3-grpo-sweep", log_prints=True)
 def sweep(dry_run: bool = False, experiment: str = "autodrive-p3-grpo-sweep") -> list[str]:
     """Run every sweep point one after another (one GPU job at a time); returns the experiment names."""
-    points = sweep_points(experiment=experiment)
+    points = sweep_points(experiment=experiment, committed=committed_point())
     if dry_run:
         for p in points:
             print("dvc", " ".join(p))

@@ -32,6 +32,7 @@ import sys
 import time
 from pathlib import Path
 
+from autodrive_p3.atomic import atomic_path, write_text
 from autodrive_p3.config import GenerationConfig, Params, load_params, to_dict
 from autodrive_p3.data.sources import read_split
 from autodrive_p3.policy.budget import resolve_budget
@@ -171,7 +172,7 @@ def main(params: Params, mode: str) -> dict[str, float]:
             "seconds": time.perf_counter() - t0,
         }
         report.mkdir(parents=True, exist_ok=True)
-        with (report / "curve.csv").open("w", newline="") as f:
+        with atomic_path(report / "curve.csv") as tmp, tmp.open("w", newline="") as f:  # whole or not at all
             w = csv.writer(f)
             w.writerow(["step", "loss", "learning_rate"])
             for h in history:
@@ -193,7 +194,7 @@ def skip(out: Path, report: Path, mode: str, modes) -> dict[str, float]:
     shutil.rmtree(out, ignore_errors=True)
     tmp.rename(out)
     report.mkdir(parents=True, exist_ok=True)
-    (report / "curve.csv").write_text("step,loss,learning_rate\n")
+    write_text(report / "curve.csv", "step,loss,learning_rate\n")
     metrics = {"skipped": 1.0}
     write_metrics(report / "metrics.json", metrics)
     print(reason, flush=True)

@@ -148,3 +148,21 @@ def test_dvc_metrics_show_is_readable(repro):
     assert all(leaves(per) <= 12 for per in evaluate.values()), evaluate
     assert leaves(files) < 300, leaves(files)  # measured 202 (it was about 775 with evaluate's full file)
     assert not any("seconds" in json.dumps(v) for v in files.values())
+
+
+@pytest.mark.e2e
+def test_the_committed_sweep_point_reruns_from_grpo(repro):
+    """flows.sweep forces its committed point (DVC finds it cached and would run nothing): `--force --downstream
+    grpo` reruns GRPO and every stage after it, never the world, data or SFT (P3-11 item 6). Dry run of the flags
+    the sweep gives `dvc exp run`, on the finished repro."""
+    from flows.sweep import committed_point, sweep_points
+
+    _, run, first = repro
+    assert first.returncode == 0
+    point = next(p for p in sweep_points(committed=committed_point(ROOT)) if "--force" in p)
+    flags = point[point.index("--force") :]
+    dry = run(sys.executable, "-m", "dvc", "repro", "--dry", *flags)
+    assert dry.returncode == 0, dry.stderr[-2000:]
+    stages = {line.split("'")[1] for line in dry.stdout.splitlines() if line.startswith("Running stage")}
+    assert {"grpo", "evaluate", "register", "report"} <= stages, dry.stdout[-2000:]
+    assert not stages & {"world", "build_data", "cot", "base_model", "sft"}, stages

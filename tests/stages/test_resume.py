@@ -231,3 +231,48 @@ def test_sft_process_sigkilled_at_a_random_moment_resumes_exactly(tmp_path, monk
     statuses = [r.info.status for r in _runs(run, "sft")]
     assert statuses == ["KILLED", "FINISHED"]  # the SIGKILLed run was marked by the rerun
     print(f"faults injected {FAULTS['injected']}, survived {FAULTS['survived']}")
+
+
+def test_distill_killed_mid_way_resumes_exactly(tmp_path, monkeypatch):
+    """distill@fast killed at a random step of the student's training (hard: SIGKILL-like) and rerun: the kept
+    answers come from its checkpoint folder (the teacher is not asked again), the student ends bit-identical."""
+    from autodrive_p3.policy.trained_mode import write_trained_mode
+    from stages import distill
+    from tests.stages.test_distill import TRAINER, ScriptedTeacher
+
+    kill = random.Random(SEED + 2).randint(2, 4)
+    print(f"P3_FAULT_SEED={SEED}: distill kill at step {kill} (hard)")
+
+    def setup(root):
+        params = tmp_params(root, monkeypatch)
+        cfg = dataclasses.replace(
+            params.distill, modes=("fast",), sources=("nuscenes",), samples_per_prompt=2, threshold=0.5,
+            trainer={**params.distill.trainer, **TRAINER, "max_steps": 4, "warmup_steps": 0},
+        )  # fmt: skip
+        return dataclasses.replace(params, distill=cfg)
+
+    monkeypatch.setattr(distill, "HFBackend", ScriptedTeacher)
+    ref, run = tmp_path / "ref", tmp_path / "run"
+    ref.mkdir()
+    params = setup(ref)
+    write_fixture(ref, n_train=3, n_test=1)
+    base_model.main(params)
+    shutil.copytree(ref / "models/base", ref / "models/grpo/p3")
+    write_trained_mode(ref / "models/grpo/p3", ["fast"], "grpo.mode")
+    shutil.copytree(ref, run)
+    expected = distill.main(params, "fast")
+
+    params = setup(run)
+    with monkeypatch.context() as m:
+        _kill_at(m, "loss", kill, hard=True)
+        with pytest.raises(Interrupt):
+            distill.main(params, "fast")
+    calls = ScriptedTeacher.calls
+    got = distill.main(params, "fast")
+    FAULTS["survived"] += 1
+    assert got["resumed_from_step"] == kill - 1 and got["steps"] == expected["steps"] == 4
+    assert ScriptedTeacher.calls == calls  # the kept answers were read back, not sampled again
+    assert _same_weights(ref / "models/distill/fast", run / "models/distill/fast")
+    assert not _same_weights(ref / "models/grpo/p3", ref / "models/distill/fast")  # the student trained
+    assert _curve(run / "reports/distill/fast/curve.csv") == _curve(ref / "reports/distill/fast/curve.csv")
+    assert [r.info.status for r in _runs(run, "distill-fast")] == ["KILLED", "FINISHED"]
