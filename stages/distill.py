@@ -98,6 +98,7 @@ def main(params: Params, mode: str) -> dict[str, float]:
     report = Path(common.reports_dir) / "distill" / mode
     key = f"distill@{mode}"
     if mode not in cfg.modes:
+        ckpt.mkdir(parents=True, exist_ok=True)  # a declared DVC output: it must exist (empty on a fresh clone)
         return skip(out, report, mode, cfg.modes)
     # Everything is checked before a checkpoint is deleted or a model loaded: the modes, the prompts, the settings.
     teacher_mode = distill_mode(teacher, mode, key)

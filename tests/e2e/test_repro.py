@@ -17,6 +17,9 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
+# The first test also runs the module's `dvc repro` (every stage, ~5 min on 2 idle cores): above pytest's 600 s
+# default on a loaded machine, so a hang guard of its own
+pytestmark = pytest.mark.timeout(1800)
 
 
 def _copy_checkout(dst: Path) -> None:

@@ -135,5 +135,6 @@ def test_a_mode_left_out_of_distill_modes_is_skipped_and_evaluate_names_it(light
     only_fast = dataclasses.replace(params, distill=dataclasses.replace(params.distill, modes=("fast",)))
     assert distill.main(only_fast, "detailed") == {"skipped": 1.0}
     assert not (root / "models/distill/detailed/config.json").exists()
+    assert (root / "models/distill-checkpoints/detailed").is_dir()  # every DVC output exists, empty here
     with pytest.raises(FileNotFoundError, match=r"distill/detailed: no model .*distill.modes is \['fast'\]"):
         resolve_model("distill/detailed", "models")
