@@ -8,6 +8,7 @@ params.yaml, with a throwaway MLflow store. A second `dvc repro` must then have 
 from __future__ import annotations
 
 import json
+import re
 import os
 import shutil
 import subprocess
@@ -100,22 +101,35 @@ def test_dvc_repro_runs_every_stage(repro):
 
 @pytest.mark.e2e
 def test_first_repro_registers_and_promotes(repro):
-    """Each evaluated model folder is a version per benchmark; the first run has no champion, so SFT is promoted."""
+    """Each evaluated model folder is a version per benchmark. The first run has no champion: the first candidate
+    (evaluate.models order) within register.max_unparsable_rate is promoted (the baseline gates are advisory by
+    default), one above it stays a challenger. Which one that is depends on how the tiny model trained (SFT parses
+    about half of the NAVSIM answers, near the 0.5 limit), so the rule is checked, not a model."""
     repo, run, first = repro
     assert first.returncode == 0
     decision = json.loads((repo / "reports/register/decision.json").read_text())
     assert set(decision["registered_models"]) == {"autodrive-p3-nuscenes-fast", "autodrive-p3-navsim-fast"}
+    promoted_any = False
     for name, entry in decision["registered_models"].items():
-        outcomes = {c["model"]: c["outcome"] for c in entry["candidates"]}
-        assert set(outcomes) == {"sft", "grpo/p3", "distill/fast"}, name
-        assert outcomes["sft"] == "promoted", entry
-        assert entry["aliases"]["champion"] == "1"
+        outcomes = [(c["model"], c["outcome"], c["decision"]) for c in entry["candidates"]]
+        assert [m for m, _, _ in outcomes] == ["sft", "grpo/p3", "distill/fast"], name
+        parsed = [d["unparsable_rate"]["passed"] for _, _, d in outcomes]
+        assert all(not g["blocking"] for _, _, d in outcomes for k, g in d["gates"].items() if k != "champion")
+        if any(parsed):
+            first_ok = parsed.index(True)
+            assert [o for _, o, _ in outcomes[: first_ok + 1]] == ["challenger"] * first_ok + ["promoted"], entry
+            assert outcomes[first_ok][2]["champion_before"] is None
+            assert entry["aliases"]["champion"] == str(first_ok + 1)  # versions 1, 2, 3 in candidate order
+            promoted_any = True
+        else:
+            assert "champion" not in entry["aliases"], entry
+    assert promoted_any  # SFT parses ~97 % of the nuScenes answers: a first champion exists
     paper = (repo / "reports/paper/README.md").read_text()
     assert "## Table 1" in paper and "## Table 5" in paper and "not run" in paper  # ablations are on demand
     assert {"kl.png", "reward_total.png"} <= {p.name for p in (repo / "reports/paper/figures").iterdir()}
     listed = run(sys.executable, "-m", "autodrive_p3.cli", "registry", "list")
     assert listed.returncode == 0, listed.stderr[-2000:]
-    assert "autodrive-p3-nuscenes-fast  aliases: " in listed.stdout and "@champion=1" in listed.stdout
+    assert "autodrive-p3-nuscenes-fast  aliases: " in listed.stdout and re.search(r"@champion=\d", listed.stdout)
 
 
 @pytest.mark.e2e
