@@ -10,7 +10,11 @@ The process is pinned to one core (``os.sched_setaffinity``) with one BLAS / tor
 seconds per wall second, rendering included (issue P3-15). On a shared machine the wall figure drops with the
 load; ``sim_s_per_cpu_s`` (this process's CPU time) is what an idle core would give.
 
-Run: ``python benchmarks/bench_closed_loop.py [--episodes 4 --duration 10]`` (prints JSON; nothing asserted).
+``--repeat N`` runs each figure N times and keeps the fastest run (by CPU time): on a loaded machine one run's
+CPU time varies by +-30 %.
+
+Run: ``python benchmarks/bench_closed_loop.py [--episodes 4 --duration 10 --repeat 3]`` (prints JSON; nothing
+asserted).
 """
 
 from __future__ import annotations
@@ -62,6 +66,7 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=4)
     ap.add_argument("--duration", type=float, default=10.0, help="control seconds per episode")
     ap.add_argument("--params", default="params.yaml")
+    ap.add_argument("--repeat", type=int, default=1, help="runs per figure; the fastest (CPU time) is kept")
     args = ap.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
@@ -72,7 +77,10 @@ def main() -> None:
     p = dataclasses.replace(p, closed_loop=dataclasses.replace(p.closed_loop, episodes=args.episodes,
                                                                 duration_s=args.duration))  # fmt: skip
     goals = [expert_progress(p, i) for i in range(args.episodes)]
-    out = {"rendered": run(p, True, goals), "not_rendered": run(p, False, goals), "cores": 1}
+    out = {}
+    for key, render in (("rendered", True), ("not_rendered", False)):
+        out[key] = max((run(p, render, goals) for _ in range(args.repeat)), key=lambda r: r["sim_s_per_cpu_s"])
+    out["cores"], out["repeat"] = 1, args.repeat
     print(json.dumps(out, indent=2))
 
 

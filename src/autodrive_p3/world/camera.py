@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -69,13 +70,17 @@ class Camera:
     rotation: tuple[float, float, float, float]
     translation: tuple[float, float, float]
 
-    @property
-    def r_ego_cam(self) -> np.ndarray:
+    @cached_property
+    def r_ego_cam(self) -> np.ndarray:  # cached: a renderer asks for it per polygon batch, per object
         return quaternion_matrix(self.rotation)
+
+    @cached_property
+    def _t(self) -> np.ndarray:
+        return np.asarray(self.translation, float)
 
     def ego_to_cam(self, pts: np.ndarray) -> np.ndarray:
         """float[..., 3] ego-frame points -> camera frame."""
-        return (np.asarray(pts, float) - np.asarray(self.translation)) @ self.r_ego_cam
+        return (np.asarray(pts, float) - self._t) @ self.r_ego_cam
 
     def project_ego(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Pixels float[N, 2] and depth float[N] of ego-frame points (depth <= 0: behind the camera)."""

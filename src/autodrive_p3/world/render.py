@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
@@ -69,7 +69,12 @@ class Obj:
 
 
 def _palette(key: str, colours: list) -> tuple[int, int, int]:
-    return colours[int(hashlib.md5(key.encode()).hexdigest()[:6], 16) % len(colours)]
+    return colours[_key_hash(key) % len(colours)]
+
+
+@lru_cache(maxsize=4096)
+def _key_hash(key: str) -> int:  # cached: every object asks for it in every camera of every frame
+    return int(hashlib.md5(key.encode()).hexdigest()[:6], 16)
 
 
 def object_parts(o: Obj) -> list[tuple[float, float, float, float, float, float, tuple[int, int, int]]]:
@@ -147,6 +152,20 @@ class StaticScene:
     quads: np.ndarray
     colours: np.ndarray
     buildings: list[Obj]
+    # The ground and buildings in the ego frame of the last pose rendered: the cameras of one frame share it.
+    _last: tuple = field(default=(), repr=False, compare=False)
+
+    def in_ego_frame(self, ego: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(float[Q', 3] ground quads within FAR, uint8[Q', 3] their colours, float[B, 2] building centres), all
+        in the ego frame of rear-axle pose ``ego``."""
+        key = np.asarray(ego, float).tobytes()
+        if not self._last or self._last[0] != key:
+            q = world_to_ego(self.quads, ego)
+            near = (np.abs(q[..., 0]) < FAR).all(1) & (np.abs(q[..., 1]) < FAR).all(1)
+            q3 = np.concatenate([q[near], np.zeros((*q[near].shape[:2], 1))], axis=2)
+            blds = world_to_ego(np.array([(o.x, o.y) for o in self.buildings]).reshape(-1, 2), ego)
+            self._last = (key, q3, self.colours[near], blds)
+        return self._last[1:]
 
 
 def prepare_static(m: RoadMap, buildings: list[Obj]) -> StaticScene:
@@ -197,18 +216,32 @@ def _background(width: int, height: int, horizon: float) -> Image.Image:
     return Image.fromarray(img)
 
 
-def _clip_near(poly: np.ndarray) -> np.ndarray:
-    """Sutherland-Hodgman clip of a camera-frame polygon float[M, 3] against z = NEAR."""
+def _clip_project(poly: list, k: tuple[float, float, float, float], lim: tuple[float, float, float, float]):
+    """Sutherland-Hodgman clip of a camera-frame polygon [[x, y, z], ...] against z = NEAR, projected to pixels
+    ``k`` = (fx, cx, fy, cy) and clipped to ``lim`` = (u_lo, u_hi, v_lo, v_hi): [u0, v0, u1, v1, ...].
+
+    Python floats: a few vertices each, so per-polygon numpy calls cost more than the arithmetic (the same IEEE
+    operations in the same order, hence the same pixels as the numpy version it replaced).
+    """
     out = []
-    for i in range(len(poly)):
-        a, b = poly[i], poly[(i + 1) % len(poly)]
+    n = len(poly)
+    for i in range(n):
+        a, b = poly[i], poly[(i + 1) % n]
         ina, inb = a[2] > NEAR, b[2] > NEAR
         if ina:
             out.append(a)
         if ina != inb:
             t = (NEAR - a[2]) / (b[2] - a[2])
-            out.append(a + t * (b - a))
-    return np.array(out) if out else np.zeros((0, 3))
+            out.append((a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1]), a[2] + t * (b[2] - a[2])))
+    if len(out) < 3:
+        return None
+    fx, cx, fy, cy = k
+    u_lo, u_hi, v_lo, v_hi = lim
+    pts = []
+    for x, y, z in out:
+        pts.append(min(max(fx * x / z + cx, u_lo), u_hi))
+        pts.append(min(max(fy * y / z + cy, v_lo), v_hi))
+    return pts
 
 
 def _draw_polys(draw: ImageDraw.ImageDraw, cam: Camera, polys_cam: np.ndarray, colours: np.ndarray) -> None:
@@ -230,22 +263,27 @@ def _draw_polys(draw: ImageDraw.ImageDraw, cam: Camera, polys_cam: np.ndarray, c
     keep &= ~full | (area > 0.1)
     w_lim, h_lim = 4 * cam.width, 4 * cam.height
     # Keep coordinates in a sane range for PIL (points very close to the near plane project far away). Clipped and
-    # turned into Python lists for all polygons at once: the per-polygon numpy calls were most of a frame's time.
-    flat = np.stack([np.clip(u, -w_lim, w_lim + cam.width), np.clip(v, -h_lim, h_lim + cam.height)], -1)
-    flat = flat.reshape(len(u), -1).tolist()
-    fills = [tuple(c) for c in colours.tolist()]
-    for i in np.flatnonzero(keep).tolist():
-        if full[i]:
-            pts = flat[i]
+    # turned into Python lists for the drawn polygons at once: the per-polygon numpy calls were most of a frame's
+    # time.
+    idx = np.flatnonzero(keep)
+    if not len(idx):
+        return
+    flat = np.stack([np.clip(u[idx], -w_lim, w_lim + cam.width), np.clip(v[idx], -h_lim, h_lim + cam.height)], -1)
+    flat = flat.reshape(len(idx), -1).tolist()
+    fills = [tuple(c) for c in colours[idx].tolist()]
+    full_kept = full[idx].tolist()
+    cut = np.flatnonzero(~full[idx])
+    partial = dict(zip(cut.tolist(), polys_cam[idx[cut]].tolist(), strict=True))
+    kk = (float(k[0, 0]), float(k[0, 2]), float(k[1, 1]), float(k[1, 2]))
+    lim = (float(-w_lim), float(w_lim + cam.width), float(-h_lim), float(h_lim + cam.height))
+    for j in range(len(idx)):
+        if full_kept[j]:
+            pts = flat[j]
         else:
-            poly = _clip_near(polys_cam[i])
-            if len(poly) < 3:
+            pts = _clip_project(partial[j], kk, lim)
+            if pts is None:
                 continue
-            ui = k[0, 0] * poly[:, 0] / poly[:, 2] + k[0, 2]
-            vi = k[1, 1] * poly[:, 1] / poly[:, 2] + k[1, 2]
-            pts = np.stack([np.clip(ui, -w_lim, w_lim + cam.width), np.clip(vi, -h_lim, h_lim + cam.height)], 1)
-            pts = pts.reshape(-1).tolist()
-        draw.polygon(pts, fill=fills[i])
+        draw.polygon(pts, fill=fills[j])
 
 
 # Faces of a box as corner indices (box_corners order: bottom 0-3, top 4-7) with their outward normal in the
@@ -311,20 +349,30 @@ def render(cam: Camera, ego: np.ndarray, static: StaticScene, objects: list[Obj]
         return render(big, ego, static, objects).resize((cam.width, cam.height), Image.BOX)
     img = _background(cam.width, cam.height, float(cam.K[1, 2])).copy()
     draw = ImageDraw.Draw(img)
-    # Ground: transform all quads at once, cull what is far away or behind, draw in layer order.
-    q = world_to_ego(static.quads, ego)
-    near = (np.abs(q[..., 0]) < FAR).all(1) & (np.abs(q[..., 1]) < FAR).all(1)
-    q3 = np.concatenate([q[near], np.zeros((*q[near].shape[:2], 1))], axis=2)
-    _draw_polys(draw, cam, cam.ego_to_cam(q3), static.colours[near])
+    # Ground: all quads in the ego frame at once (shared by the cameras of a frame), culled far away, drawn in layer
+    # order.
+    q3, ground_colours, blds = static.in_ego_frame(ego)
+    _draw_polys(draw, cam, cam.ego_to_cam(q3), ground_colours)
     # Objects far to near.
     cam_pos = np.asarray(cam.translation)
     c, s = math.cos(ego[2]), math.sin(ego[2])
     sun_ego = np.array([c * SUN[0] + s * SUN[1], -s * SUN[0] + c * SUN[1], SUN[2]])
+    objs = list(static.buildings) + list(objects)
+    if objs:
+        p = np.concatenate([blds, world_to_ego(np.array([(o.x, o.y) for o in objects]).reshape(-1, 2), ego)])
+        # In front of the camera (depth beyond minus the object's size), all objects at once; a depth within 1e-6 m
+        # of the limit is decided point by point as before (a batched product may round its last bit otherwise).
+        depth = cam.ego_to_cam(np.c_[p, np.zeros(len(p))])[:, 2]
+        p_list, cp0, cp1 = p.tolist(), float(cam_pos[0]), float(cam_pos[1])
     items = []
-    for o in list(static.buildings) + list(objects):
-        p = world_to_ego(np.array([o.x, o.y]), ego)
-        d = math.hypot(p[0] - cam_pos[0], p[1] - cam_pos[1])
-        if d < FAR and cam.ego_to_cam(np.array([p[0], p[1], 0.0]))[2] > -max(o.length, o.width):
+    for i, o in enumerate(objs):
+        px, py = p_list[i]
+        d = math.hypot(px - cp0, py - cp1)
+        if d >= FAR:
+            continue
+        limit = -max(o.length, o.width)
+        z = depth[i] if abs(depth[i] - limit) > 1e-6 else cam.ego_to_cam(np.array([px, py, 0.0]))[2]
+        if z > limit:
             items.append((d, o))
     items.sort(key=lambda it: -it[0])
     polys, cols = _object_polys([o for _, o in items], ego, cam, sun_ego)
