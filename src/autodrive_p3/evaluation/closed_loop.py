@@ -45,7 +45,7 @@ from autodrive_p3.frames import global_to_local, navsim_to_answer
 from autodrive_p3.metrics import navsim_sim
 from autodrive_p3.rewards.functions import answer_to_navsim_poses
 from autodrive_p3.types import HISTORY, HORIZON, STEP_S, Sample
-from autodrive_p3.world.agents import PREDICT_S, Actor, WorldState, curvature_speed, plan_accel, step_actor
+from autodrive_p3.world.agents import PREDICT_S, Actor, Fleet, WorldState, curvature_speed, plan_accel, step_actor
 from autodrive_p3.world.camera import navsim_rig
 from autodrive_p3.world.ego import driving_command, relative_poses
 from autodrive_p3.world.render import Obj, render
@@ -120,6 +120,8 @@ class Episode:
         actors = self.scene.actors
         self.vcurves = [curvature_speed(a.path) if a.behaviour == "drive" else None for a in actors]
         self.held = [0.0] * len(actors)
+        self.fleet, self.agents = Fleet(actors), Fleet(actors[1:])
+        self._world: tuple[int, WorldState] | None = None  # the decision step's world, for its step
         self.frames_dir = frames_dir
         self.static = static_of(self.scene) if frames_dir is not None else None
         self.rig = navsim_rig(params.world.navsim.width, params.world.navsim.height)
@@ -156,17 +158,21 @@ class Episode:
 
     def world(self) -> WorldState:
         """Every actor now; the ego where it really is, predicted at constant velocity (others cannot read plans)."""
+        if self._world is not None and self._world[0] == self.k:  # asked by the sample, then by the step
+            return self._world[1]
         actors = self.scene.actors
         if self.state is None:
-            return WorldState.of(actors)
-        w = WorldState.of(actors[1:])
+            return self.fleet.state()
+        w = self.agents.state()
         pose, vel = self._ego_row()
         fut = pose[None, :2] + vel[None] * np.array(PREDICT_S)[:, None]
         ego = actors[0]
-        return WorldState(
+        world = WorldState(
             np.vstack([pose, w.poses]), np.vstack([vel, w.vels]), np.vstack([[ego.length, ego.width], w.dims]),
             np.concatenate([fut[None], w.future]), np.r_[False, w.vru],
         )  # fmt: skip
+        self._world = (self.k, world)
+        return world
 
     def advance(self) -> None:
         """Run steps until the next decision (or the end): record, render key frames, move everyone."""

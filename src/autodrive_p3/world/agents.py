@@ -16,6 +16,7 @@ Example:
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass, field
 
@@ -109,11 +110,12 @@ def curvature_speed(path: Polyline) -> np.ndarray:
 def desired_speed(actor: Actor, vcurve: np.ndarray) -> float:
     """Speed now that lets the actor brake comfortably to every curvature limit in the next 60 m."""
     path = actor.path
-    ahead = (path.s >= actor.s) & (path.s <= actor.s + 60.0)
-    if not ahead.any():
+    # The vertices with actor.s <= s <= actor.s + 60 (path.s increases): a slice, found by bisection.
+    lo, hi = bisect.bisect_left(path._s_list, actor.s), bisect.bisect_right(path._s_list, actor.s + 60.0)
+    if hi <= lo:
         return actor.v0
-    dist = path.s[ahead] - actor.s
-    return float(min(actor.v0, np.min(np.sqrt(vcurve[ahead] ** 2 + 2 * B_COMF * dist))))
+    dist = path.s[lo:hi] - actor.s
+    return float(min(actor.v0, np.min(np.sqrt(vcurve[lo:hi] ** 2 + 2 * B_COMF * dist))))
 
 
 def footprint_extent(length: float, width: float, rel_yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -137,23 +139,57 @@ class WorldState:
     def of(cls, actors: list[Actor]) -> WorldState:
         """The current state, with futures predicted along each actor's own path at its current speed (others
         know which lane a vehicle follows, as a map-based predictor would)."""
-        states = [a.state() for a in actors]
-        ts = np.array(PREDICT_S)
-        future = np.empty((len(actors), len(ts), 2))
+        return Fleet(actors).state()
+
+
+class Fleet:
+    """A fixed list of actors with their paths' vertices side by side: :meth:`state` predicts every actor at once.
+
+    The same arithmetic as one actor at a time (each actor's path lookup, then the same numpy operations on each
+    value), batched over actors: the world state was a quarter of the closed loop's time actor by actor.
+    """
+
+    def __init__(self, actors: list[Actor]) -> None:
+        self.actors = actors
+        self.dims = np.array([(a.length, a.width) for a in actors]).reshape(-1, 2)
+        self.vru = np.array([a.cls in ("pedestrian", "bicycle") for a in actors], dtype=bool)
+        paths = [a.path for a in actors]
+        self.n = np.array([len(p.s) for p in paths])
+        self.off = np.r_[0, np.cumsum(self.n)[:-1]].astype(int)
+        self.xy = np.concatenate([p.xy for p in paths]) if paths else np.zeros((0, 2))
+        self.s = np.concatenate([p.s for p in paths]) if paths else np.zeros(0)
+        # (actor, arc length) keys in lexicographic order: one searchsorted finds every actor's segment exactly.
+        self.keys = np.repeat(np.arange(len(paths)), self.n) + 1j * self.s
+        self.lat = np.array([a.lat for a in actors])
+        self.centre_offset = np.array([a.centre_offset for a in actors])
+
+    def state(self) -> WorldState:
+        actors = self.actors
+        n = len(actors)
+        poses = np.empty((n, 3))
+        vels = np.empty((n, 2))
         for i, a in enumerate(actors):
-            if a.v < 0.05:
-                future[i] = states[i][0][:2]
-                continue
-            p = a.path.pose(a.s + a.v * ts)
-            future[i] = p[:, :2] + np.stack([-np.sin(p[:, 2]), np.cos(p[:, 2])], 1) * a.lat
-            future[i] += np.stack([np.cos(p[:, 2]), np.sin(p[:, 2])], 1) * a.centre_offset
-        return cls(
-            np.array([p for p, _ in states]),
-            np.array([v for _, v in states]),
-            np.array([(a.length, a.width) for a in actors]),
-            future,
-            np.array([a.cls in ("pedestrian", "bicycle") for a in actors]),
-        )
+            pose, vel = a.state()
+            poses[i], vels[i] = pose, vel
+        ts = np.array(PREDICT_S)
+        future = np.empty((n, len(ts), 2))
+        sv = np.array([(a.s, a.v) for a in actors]).reshape(-1, 2)
+        moving = sv[:, 1] >= 0.05
+        future[~moving] = poses[~moving, None, :2]
+        m = np.flatnonzero(moving)
+        if len(m):
+            s = sv[m, :1] + sv[m, 1:] * ts  # float[M, 7]: as a.s + a.v * ts, actor by actor
+            pos = np.searchsorted(self.keys, m[:, None] + 1j * s, side="right")
+            local = np.clip(pos - self.off[m, None] - 1, 0, self.n[m, None] - 2)
+            g = self.off[m, None] + local
+            t = (s - self.s[g]) / (self.s[g + 1] - self.s[g])
+            p0, p1 = self.xy[g], self.xy[g + 1]
+            xy = p0 + (p1 - p0) * t[..., None]
+            yaw = np.arctan2(p1[..., 1] - p0[..., 1], p1[..., 0] - p0[..., 0])
+            f = xy + np.stack([-np.sin(yaw), np.cos(yaw)], -1) * self.lat[m, None, None]
+            f += np.stack([np.cos(yaw), np.sin(yaw)], -1) * self.centre_offset[m, None, None]
+            future[m] = f
+        return WorldState(poses, vels, self.dims.copy(), future, self.vru.copy())
 
 
 def plan_accel(
@@ -172,49 +208,52 @@ def plan_accel(
     committed = any(2.0 < front - s_line < 30.0 for s_line, _ in actor.stop_lines)
     my_half_w = actor.width / 2 + 0.35
     here = actor.path.pose(actor.s)
-    # Only what is ahead and not far to the side can matter (in the actor's heading frame).
-    dx, dy = world.poses[:, 0] - here[0], world.poses[:, 1] - here[1]
-    c, s_ = math.cos(here[2]), math.sin(here[2])
-    fwd, side = c * dx + s_ * dy, -s_ * dx + c * dy
-    near = (fwd > -2.0) & (fwd < 85.0) & (np.abs(side) < 8.0 + 0.5 * np.maximum(fwd, 0.0))
-    near[me] = False
-    idx = np.flatnonzero(near) if others else np.zeros(0, dtype=int)
     window = (actor.s - 10.0, actor.s + 100.0)
+    idx = np.zeros(0, dtype=int)
+    if others:
+        # Only what is ahead and not far to the side can matter (in the actor's heading frame).
+        dx, dy = world.poses[:, 0] - here[0], world.poses[:, 1] - here[1]
+        c, s_ = math.cos(here[2]), math.sin(here[2])
+        fwd, side = c * dx + s_ * dy, -s_ * dx + c * dy
+        near = (fwd > -2.0) & (fwd < 85.0) & (np.abs(side) < 8.0 + 0.5 * np.maximum(fwd, 0.0))
+        near[me] = False
+        idx = np.flatnonzero(near)
     if len(idx):
         # Stage 1: current positions only; keep what is in the corridor or could reach it within 3 s.
         s_now, d_now = actor.path.project(world.poses[idx, :2], window=window)
         rel = world.poses[idx, 2] - actor.path.pose(s_now)[:, 2]
         speed = np.hypot(world.vels[idx, 0], world.vels[idx, 1])
-        _, across = footprint_extent(world.dims[idx, 0], world.dims[idx, 1], rel)
+        along, across = footprint_extent(world.dims[idx, 0], world.dims[idx, 1], rel)
         reach = speed * np.maximum(np.abs(np.sin(rel)), 0.15) * PREDICT_S[-1]
         keep = np.abs(d_now) < my_half_w + across + reach + 0.3
-        idx, rel, across = idx[keep], rel[keep], across[keep]
+        idx, rel, along, across, speed = idx[keep], rel[keep], along[keep], across[keep], speed[keep]
     if len(idx):
         # Stage 2: the predicted positions of those.
-        _poses, vels, dims = world.poses[idx], world.vels[idx], world.dims[idx]
         n, m = len(idx), len(PREDICT_S)
         s, d = actor.path.project(world.future[idx].reshape(-1, 2), window=window)
         s, d = s.reshape(n, m), d.reshape(n, m)
-        along, _ = footprint_extent(dims[:, 0], dims[:, 1], rel)
         in_corr = np.abs(d) < (my_half_w + across)[:, None]
-        aligned = np.cos(rel) > 0.7
-        speed_along = np.hypot(vels[:, 0], vels[:, 1]) * np.cos(rel)
+        speed_along = speed * np.cos(rel)
+        # Python floats for the per-actor loop (numpy scalars cost more than the arithmetic; the same values).
+        s0, along_l, in_corr0 = s[:, 0].tolist(), along.tolist(), in_corr[:, 0].tolist()
+        aligned, speed_along = (np.cos(rel) > 0.7).tolist(), speed_along.tolist()
+        ahead_of = actor.s + actor.centre_offset
         for j in range(n):
-            gap = s[j, 0] - along[j] - front
-            if s[j, 0] <= actor.s + actor.centre_offset or gap > 80.0:
+            gap = s0[j] - along_l[j] - front
+            if s0[j] <= ahead_of or gap > 80.0:
                 continue
             if aligned[j]:
-                if not in_corr[j, 0]:
+                if not in_corr0[j]:
                     continue
                 dv = actor.v - max(0.0, speed_along[j])
             else:
                 # Crossing or oncoming: a stopped obstacle if it is (or will be within 3 s) in my corridor ahead.
-                hit = in_corr[j] & (s[j] - along[j] > front - 1.0)
+                hit = in_corr[j] & (s[j] - along_l[j] > front - 1.0)
                 if committed and not (world.vru is not None and world.vru[idx[j]]):
                     hit[1:] = False
                 if not hit.any():
                     continue
-                gap = float(np.min(s[j][hit] - along[j])) - front
+                gap = float(np.min(s[j][hit] - along_l[j])) - front
                 dv = actor.v
             acc = min(acc, idm_accel(actor.v, v0, gap, dv))
     for s_line, light in actor.stop_lines:

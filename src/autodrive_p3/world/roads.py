@@ -81,6 +81,7 @@ class Polyline:
     def __post_init__(self) -> None:
         self._s_list = self.s.tolist()
         self._xy_list = self.xy.tolist()
+        self._seg_cache: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
     def project(self, pts: np.ndarray, window: tuple[float, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Arc length and signed lateral offset (left +) of float[K, 2] points (nearest segment).
@@ -90,11 +91,9 @@ class Polyline:
         pts = np.asarray(pts, dtype=float).reshape(-1, 2)
         lo, hi = 0, len(self.xy) - 1
         if window is not None:
-            lo = min(max(0, int(np.searchsorted(self.s, window[0])) - 1), len(self.xy) - 2)
-            hi = min(len(self.xy) - 1, max(lo + 1, int(np.searchsorted(self.s, window[1])) + 1))
-        a = self.xy[lo:hi]
-        ab = self.xy[lo + 1 : hi + 1] - a
-        ln2 = (ab**2).sum(1)
+            lo = min(max(0, bisect.bisect_left(self._s_list, window[0]) - 1), len(self.xy) - 2)
+            hi = min(len(self.xy) - 1, max(lo + 1, bisect.bisect_left(self._s_list, window[1]) + 1))
+        a, ab, ln2 = self._segments(lo, hi)
         ap = pts[:, None, :] - a[None]
         raw = np.einsum("kmi,mi->km", ap, ab) / ln2[None]
         first, last = lo == 0, hi == len(self.xy) - 1
@@ -117,6 +116,16 @@ class Polyline:
         cross = ab[j, 0] * ap[k, j, 1] - ab[j, 1] * ap[k, j, 0]
         d = np.sign(cross) * np.sqrt(d2[k, j])
         return s, d
+
+    def _segments(self, lo: int, hi: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Segments ``lo..hi-1``: starts float[M, 2], vectors float[M, 2], squared lengths float[M] (cached: the
+        actors project onto the same stretch of their path step after step)."""
+        seg = self._seg_cache.get((lo, hi))
+        if seg is None:
+            a = self.xy[lo:hi]
+            ab = self.xy[lo + 1 : hi + 1] - a
+            seg = self._seg_cache[(lo, hi)] = (a, ab, (ab**2).sum(1))
+        return seg
 
     def offset(self, d: float) -> Polyline:
         """The parallel path ``d`` metres to the left (negative: right)."""

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from autodrive_p3.world.agents import WorldState, curvature_speed, plan_accel, step_actor
+from autodrive_p3.world.agents import Fleet, curvature_speed, plan_accel, step_actor
 from autodrive_p3.world.scenario import EGO, Scene
 
 DT = 0.1
@@ -58,12 +58,13 @@ def simulate(scene: Scene, extra_s: float = 0.0) -> SimLog:
     ego_v, ego_a, ego_s = (np.zeros(T) for _ in range(3))
     lights = {k: [] for k in scene.map.lights}
     held = [0.0] * N
+    fleet = Fleet(actors)
     for k in range(T):
         t = k * DT
         states = {lid: lt.state(t) for lid, lt in scene.map.lights.items()}
         for lid, st in states.items():
             lights[lid].append(st)
-        world = WorldState.of(actors)
+        world = fleet.state()
         pose[k], vel[k] = world.poses, world.vels
         rear[k] = ego.path.pose(ego.s)
         ego_v[k], ego_s[k] = ego.v, ego.s
