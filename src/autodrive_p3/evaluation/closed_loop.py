@@ -126,7 +126,6 @@ class Episode:
         self.static = static_of(self.scene) if frames_dir is not None else None
         self.rig = navsim_rig(params.world.navsim.width, params.world.navsim.height)
         self.frames: list[str] = []
-        self.images: list[Image.Image] = []  # the stitched frames (for GIFs)
         self.k = 0
         self.state: np.ndarray | None = None  # the ego's 11-state once the policy drives
         self.pending: np.ndarray | None = None  # tracked states still to execute, float[<=5, 11]
@@ -243,7 +242,11 @@ class Episode:
         path = self.frames_dir / f"e{self.index:04d}_{self.k:04d}.jpg"
         save_frame(frame, path, self.params.build_data.jpeg_quality)
         self.frames.append(path.as_posix())
-        self.images.append(Image.open(path).convert("RGB"))
+
+    @property
+    def images(self) -> list[Image.Image]:
+        """The stitched frames as written (for GIFs): decoded from their JPEGs when asked, only GIFs look at them."""
+        return [Image.open(f).convert("RGB") for f in self.frames]
 
     # ---- the policy's view ----------------------------------------------------------------------------------------
 

@@ -168,10 +168,11 @@ def bev(ep: Episode, k: int, plan: np.ndarray | None) -> Image.Image:
 def write_gif(ep: Episode, path: Path) -> None:
     """Camera (the policy's stitched frame) above the BEV, one frame per 0.5 s, plans from the decisions."""
     plans = dict(ep.rec.plans)
+    images = ep.images
     frames = []
     for j, k in enumerate(range(0, ep.n_steps, DECISION_STEPS)):
         view = bev(ep, k, plans.get(k) if k >= WARMUP_STEPS else None)
-        cam = ep.images[j] if j < len(ep.images) else Image.new("RGB", (672, 168))
+        cam = images[j] if j < len(images) else Image.new("RGB", (672, 168))
         canvas = Image.new("RGB", (max(cam.width, view.width), cam.height + view.height), (255, 255, 255))
         canvas.paste(cam, (0, 0))
         canvas.paste(view, ((canvas.width - view.width) // 2, cam.height))

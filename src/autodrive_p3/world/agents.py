@@ -166,11 +166,19 @@ class Fleet:
     def state(self) -> WorldState:
         actors = self.actors
         n = len(actors)
-        poses = np.empty((n, 3))
-        vels = np.empty((n, 2))
-        for i, a in enumerate(actors):
-            pose, vel = a.state()
-            poses[i], vels[i] = pose, vel
+        rows = []
+        for a in actors:  # Actor.state inlined (Python floats, the same operations): 1/3 of this function's time
+            path, s_ = a.path, a.s
+            knots, pts = path._s_list, path._xy_list
+            i = min(max(bisect.bisect_right(knots, s_) - 1, 0), len(knots) - 2)
+            (x0, y0), (x1, y1) = pts[i], pts[i + 1]
+            t = (s_ - knots[i]) / (knots[i + 1] - knots[i])
+            x, y, yaw = x0 + (x1 - x0) * t, y0 + (y1 - y0) * t, math.atan2(y1 - y0, x1 - x0)
+            c, s = math.cos(yaw), math.sin(yaw)
+            co, lat = a.centre_offset, a.lat
+            rows.append((x + co * c - lat * s, y + co * s + lat * c, yaw, a.v * c, a.v * s))
+        table = np.array(rows).reshape(-1, 5)
+        poses, vels = table[:, :3].copy(), table[:, 3:].copy()
         ts = np.array(PREDICT_S)
         future = np.empty((n, len(ts), 2))
         sv = np.array([(a.s, a.v) for a in actors]).reshape(-1, 2)
@@ -219,19 +227,22 @@ def plan_accel(
         near[me] = False
         idx = np.flatnonzero(near)
     if len(idx):
+        # Where the actors are and will be along my path: one projection (each point's own, batched).
+        n, m = len(idx), len(PREDICT_S)
+        pts = np.concatenate([world.poses[idx, :2], world.future[idx].reshape(-1, 2)])
+        s_all, d_all = actor.path.project(pts, window=window)
         # Stage 1: current positions only; keep what is in the corridor or could reach it within 3 s.
-        s_now, d_now = actor.path.project(world.poses[idx, :2], window=window)
-        rel = world.poses[idx, 2] - actor.path.pose(s_now)[:, 2]
+        s_now, d_now = s_all[:n], d_all[:n]
+        rel = world.poses[idx, 2] - actor.path.heading(s_now)
         speed = np.hypot(world.vels[idx, 0], world.vels[idx, 1])
         along, across = footprint_extent(world.dims[idx, 0], world.dims[idx, 1], rel)
         reach = speed * np.maximum(np.abs(np.sin(rel)), 0.15) * PREDICT_S[-1]
         keep = np.abs(d_now) < my_half_w + across + reach + 0.3
         idx, rel, along, across, speed = idx[keep], rel[keep], along[keep], across[keep], speed[keep]
+        s, d = s_all[n:].reshape(n, m)[keep], d_all[n:].reshape(n, m)[keep]
     if len(idx):
         # Stage 2: the predicted positions of those.
-        n, m = len(idx), len(PREDICT_S)
-        s, d = actor.path.project(world.future[idx].reshape(-1, 2), window=window)
-        s, d = s.reshape(n, m), d.reshape(n, m)
+        n = len(idx)
         in_corr = np.abs(d) < (my_half_w + across)[:, None]
         speed_along = speed * np.cos(rel)
         # Python floats for the per-actor loop (numpy scalars cost more than the arithmetic; the same values).

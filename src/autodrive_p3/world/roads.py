@@ -71,6 +71,11 @@ class Polyline:
         yaw = np.arctan2(p1[..., 1] - p0[..., 1], p1[..., 0] - p0[..., 0])
         return np.concatenate([xy, yaw[..., None]], axis=-1)
 
+    def heading(self, s: np.ndarray) -> np.ndarray:
+        """float[...] the yaw of :meth:`pose` at arc lengths ``s`` (its segment's heading), without the positions."""
+        i = (np.searchsorted(self.s, s, side="right") - 1).clip(0, len(self.s) - 2)
+        return self._seg_yaw[i]
+
     def _pose1(self, s: float) -> np.ndarray:
         i = min(max(bisect.bisect_right(self._s_list, s) - 1, 0), len(self._s_list) - 2)
         s0, s1 = self._s_list[i], self._s_list[i + 1]
@@ -82,6 +87,8 @@ class Polyline:
         self._s_list = self.s.tolist()
         self._xy_list = self.xy.tolist()
         self._seg_cache: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        d = self.xy[1:] - self.xy[:-1]  # the same differences and arctan2 as pose() takes of a segment
+        self._seg_yaw = np.arctan2(d[:, 1], d[:, 0])
 
     def project(self, pts: np.ndarray, window: tuple[float, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Arc length and signed lateral offset (left +) of float[K, 2] points (nearest segment).
@@ -101,7 +108,7 @@ class Polyline:
             t = raw  # a single segment extrapolates both ways
         else:
             # Clamp to the segment, but let the first and last segments extrapolate beyond the ends.
-            t = np.clip(raw, 0.0, 1.0)
+            t = raw.clip(0.0, 1.0)
             if first:
                 t[:, 0] = np.minimum(raw[:, 0], 1.0)
             if last:
@@ -109,7 +116,7 @@ class Polyline:
         closest = a[None] + ab[None] * t[..., None]
         diff = pts[:, None, :] - closest
         d2 = np.einsum("kmi,kmi->km", diff, diff)
-        j = np.argmin(d2, axis=1)
+        j = d2.argmin(1)
         k = np.arange(len(pts))
         seglen = np.sqrt(ln2[j])
         s = self.s[lo + j] + t[k, j] * seglen

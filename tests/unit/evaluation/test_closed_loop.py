@@ -118,6 +118,36 @@ class Garbage:
         return [Generation(s.sample_id, "no tags here", 0.0, 0) for s in samples]
 
 
+class Recording:
+    """Constant velocity that records the sample ids of each generate call."""
+
+    perceives = False
+
+    def __init__(self):
+        self.inner, self.calls = BaselinePolicy("constant_velocity"), []
+
+    def generate(self, samples, mode, progress=None):
+        self.calls.append([s.sample_id for s in samples])
+        return self.inner.generate(samples, mode)
+
+
+def test_policy_calls_are_batched_across_episodes_and_change_nothing():
+    """Every decision round is one generate call with every episode's sample of that step; driving the episodes
+    together gives each the bytes it gets alone."""
+    params = params_with(episodes=2, duration_s=4.0)
+    policy = Recording()
+    together = drive(policy, "cv", params, "fast").episodes
+    steps = [WARMUP_STEPS + 5 * j for j in range(8)]  # 4 s of control, a decision every 0.5 s
+    assert policy.calls == [[f"cv/{i:04d}/{k:04d}" for i in (0, 1)] for k in steps]
+    for ep in together:
+        (alone,) = drive(BaselinePolicy("constant_velocity"), "cv", params, "fast", indices=[ep.index]).episodes
+        assert (ep.rec.ego.tobytes(), ep.rec.poses.tobytes(), ep.rec.plans[-1][1].tobytes()) == (
+            alone.rec.ego.tobytes(),
+            alone.rec.poses.tobytes(),
+            alone.rec.plans[-1][1].tobytes(),
+        )
+
+
 def test_unparsable_answers_fall_back_to_constant_velocity_and_are_counted():
     params = params_with(episodes=1, duration_s=4.0)
     (bad,), _ = metrics_of(Garbage(), "garbage", params)
