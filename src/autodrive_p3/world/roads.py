@@ -71,6 +71,11 @@ class Polyline:
         yaw = np.arctan2(p1[..., 1] - p0[..., 1], p1[..., 0] - p0[..., 0])
         return np.concatenate([xy, yaw[..., None]], axis=-1)
 
+    def heading(self, s: np.ndarray) -> np.ndarray:
+        """float[...] the yaw of :meth:`pose` at arc lengths ``s`` (its segment's heading), without the positions."""
+        i = (np.searchsorted(self.s, s, side="right") - 1).clip(0, len(self.s) - 2)
+        return self._seg_yaw[i]
+
     def _pose1(self, s: float) -> np.ndarray:
         i = min(max(bisect.bisect_right(self._s_list, s) - 1, 0), len(self._s_list) - 2)
         s0, s1 = self._s_list[i], self._s_list[i + 1]
@@ -81,6 +86,9 @@ class Polyline:
     def __post_init__(self) -> None:
         self._s_list = self.s.tolist()
         self._xy_list = self.xy.tolist()
+        self._seg_cache: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        d = self.xy[1:] - self.xy[:-1]  # the same differences and arctan2 as pose() takes of a segment
+        self._seg_yaw = np.arctan2(d[:, 1], d[:, 0])
 
     def project(self, pts: np.ndarray, window: tuple[float, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Arc length and signed lateral offset (left +) of float[K, 2] points (nearest segment).
@@ -90,11 +98,9 @@ class Polyline:
         pts = np.asarray(pts, dtype=float).reshape(-1, 2)
         lo, hi = 0, len(self.xy) - 1
         if window is not None:
-            lo = min(max(0, int(np.searchsorted(self.s, window[0])) - 1), len(self.xy) - 2)
-            hi = min(len(self.xy) - 1, max(lo + 1, int(np.searchsorted(self.s, window[1])) + 1))
-        a = self.xy[lo:hi]
-        ab = self.xy[lo + 1 : hi + 1] - a
-        ln2 = (ab**2).sum(1)
+            lo = min(max(0, bisect.bisect_left(self._s_list, window[0]) - 1), len(self.xy) - 2)
+            hi = min(len(self.xy) - 1, max(lo + 1, bisect.bisect_left(self._s_list, window[1]) + 1))
+        a, ab, ln2 = self._segments(lo, hi)
         ap = pts[:, None, :] - a[None]
         raw = np.einsum("kmi,mi->km", ap, ab) / ln2[None]
         first, last = lo == 0, hi == len(self.xy) - 1
@@ -102,7 +108,7 @@ class Polyline:
             t = raw  # a single segment extrapolates both ways
         else:
             # Clamp to the segment, but let the first and last segments extrapolate beyond the ends.
-            t = np.clip(raw, 0.0, 1.0)
+            t = raw.clip(0.0, 1.0)
             if first:
                 t[:, 0] = np.minimum(raw[:, 0], 1.0)
             if last:
@@ -110,13 +116,23 @@ class Polyline:
         closest = a[None] + ab[None] * t[..., None]
         diff = pts[:, None, :] - closest
         d2 = np.einsum("kmi,kmi->km", diff, diff)
-        j = np.argmin(d2, axis=1)
+        j = d2.argmin(1)
         k = np.arange(len(pts))
         seglen = np.sqrt(ln2[j])
         s = self.s[lo + j] + t[k, j] * seglen
         cross = ab[j, 0] * ap[k, j, 1] - ab[j, 1] * ap[k, j, 0]
         d = np.sign(cross) * np.sqrt(d2[k, j])
         return s, d
+
+    def _segments(self, lo: int, hi: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Segments ``lo..hi-1``: starts float[M, 2], vectors float[M, 2], squared lengths float[M] (cached: the
+        actors project onto the same stretch of their path step after step)."""
+        seg = self._seg_cache.get((lo, hi))
+        if seg is None:
+            a = self.xy[lo:hi]
+            ab = self.xy[lo + 1 : hi + 1] - a
+            seg = self._seg_cache[(lo, hi)] = (a, ab, (ab**2).sum(1))
+        return seg
 
     def offset(self, d: float) -> Polyline:
         """The parallel path ``d`` metres to the left (negative: right)."""
