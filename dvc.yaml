@@ -460,3 +460,48 @@ stages:
         - ${common.reports_dir}/distill/${item}/metrics.json:
             cache: false
             persist: true
+  adaptive:  # beyond the paper: the model decides per scene whether to reason (docs/thinking-modes.md "Adaptive mode")
+    cmd: python -m stages.adaptive
+    deps:
+      - stages/adaptive.py
+      - src/autodrive_p3/answer.py
+      - src/autodrive_p3/atomic.py
+      - src/autodrive_p3/boxes.py
+      - src/autodrive_p3/config.py
+      - src/autodrive_p3/data/ego_motion.py
+      - src/autodrive_p3/data/keyobjects.py
+      - src/autodrive_p3/data/prompts.py
+      - src/autodrive_p3/data/sources.py
+      - src/autodrive_p3/data/store.py
+      - src/autodrive_p3/frames.py
+      - src/autodrive_p3/metrics
+      - src/autodrive_p3/policy
+      - src/autodrive_p3/rewards
+      - src/autodrive_p3/tracking.py
+      - src/autodrive_p3/training/adaptive.py
+      - src/autodrive_p3/training/grpo.py
+      - src/autodrive_p3/training/publish.py
+      - src/autodrive_p3/training/resume.py
+      - src/autodrive_p3/training/settings.py
+      - src/autodrive_p3/training/sft.py
+      - src/autodrive_p3/types.py
+      - ${common.models_dir}/sft
+      - ${common.data_dir}/p3/nuscenes/cot.parquet  # the prompts and both targets (an adaptive answer may reason)
+      - ${common.data_dir}/p3/navsim/cot.parquet  # adaptive.sources may add NAVSIM
+    params:
+      - common.seed
+      - adaptive
+      - rewards
+      - evaluate.navsim_cases
+    outs:
+      - ${common.models_dir}/adaptive
+      - ${common.models_dir}/adaptive-checkpoints:
+          persist: true
+          cache: false
+      - ${common.reports_dir}/adaptive/curve.csv:  # the warm start's loss and the GRPO curves (think fraction)
+          cache: false
+          persist: true
+    metrics:
+      - ${common.reports_dir}/adaptive/metrics.json:
+          cache: false
+          persist: true

@@ -282,6 +282,65 @@ distill:                  # rejection-sampling distillation, DVC stages distill@
     dataloader_pin_memory: false  # CPU default (paper scale: true)
     dataloader_num_workers: 0
 
+adaptive:                 # the adaptive thinking mode, DVC stage adaptive (stages/adaptive.py, docs/thinking-modes.md;
+                          #   beyond the paper): the model decides per scene whether to reason
+  train: true             # false: the stage writes only models/adaptive/skipped.json (evaluate then refuses it by name)
+  sources: [nuscenes]     # benchmarks whose train prompts it trains on (NAVSIM adds the PDMS reward term)
+  max_train_samples: 8    # prompts per source; 0 = the whole train split
+  think_fraction: 0.5     # warm start from models/sft: this share of the prompts gets the detailed target, the rest
+                          #   the fast one (seeded), all with the adaptive prompt, so the model can write both
+  margin: 0.05            # the fast answers win when their mean normalized P3 reward (0..1) is at least the
+                          #   detailed ones' minus this; the detailed ones when they are more than this better
+  bonus: 1.0              # weight of the adaptive reward term (1 for a completion whose choice won), in the units
+                          #   of rewards.weights (their sum is 10: a bonus of 1 = 0.1 of normalized reward)
+  sft:                    # trl.SFTConfig verbatim for the warm start
+    learning_rate: 1.0e-3 # tiny model; paper scale: like SFT's 2e-5
+    lr_scheduler_type: cosine
+    warmup_steps: 2
+    num_train_epochs: 2   # over the mixed targets
+    max_steps: -1         # > 0 overrides the epochs
+    per_device_train_batch_size: 2
+    gradient_accumulation_steps: 1
+    optim: adamw_torch
+    weight_decay: 0.0
+    max_grad_norm: 1.0
+    max_length: null      # never truncate: visual tokens sit in the prompt
+    logging_steps: 1
+    save_strategy: steps
+    save_steps: 10        # checkpoints in models/adaptive-checkpoints/sft: a rerun resumes from the last
+    save_total_limit: 2
+    bf16: false           # paper scale: true
+    activation_checkpointing: false  # paper scale: true
+    dataloader_pin_memory: false  # CPU default (paper scale: true)
+    dataloader_num_workers: 0
+  grpo:                   # trl.GRPOConfig verbatim for the adaptive GRPO (as grpo.trainer; groups of num_generations
+                          #   completions of one prompt: the adaptive term compares their fast and detailed answers)
+    learning_rate: 1.0e-4 # tiny model, as grpo.trainer
+    lr_scheduler_type: constant
+    optim: adamw_torch
+    weight_decay: 0.0
+    max_grad_norm: 1.0
+    beta: 0.01            # KL weight to the warm-start reference
+    epsilon: 0.2
+    loss_type: grpo
+    scale_rewards: group
+    num_generations: 4    # group size: both choices must occur in a group for the term to separate them
+    temperature: 0.7
+    max_completion_length: 0  # 0 = derived: the detailed budget (an adaptive answer may reason; policy/budget.py)
+    per_device_train_batch_size: 4  # 1 prompt x 4 completions per step
+    gradient_accumulation_steps: 1
+    num_train_epochs: 1
+    max_steps: 2          # tiny default: 2 steps (the default dvc repro's budget); -1 = epochs decide
+    logging_steps: 1
+    save_strategy: steps
+    save_steps: 1         # checkpoints in models/adaptive-checkpoints/grpo
+    save_total_limit: 2
+    bf16: false           # paper scale: true
+    activation_checkpointing: false  # paper scale: true
+    dataloader_num_workers: 0
+    dataloader_pin_memory: false
+    use_vllm: false       # video prompts: HF generation (docs/grpo.md)
+
 register:                 # the model registry (stages/register.py, docs/registry.md): one registered model per
                           #   benchmark and mode, <tracking.registered_model>-<benchmark>-<mode>
   skip: [base]            # evaluate.models never registered (base: the untrained tiny model); baselines never are

@@ -11,7 +11,8 @@ build_data:                # real datasets, symlinked into the repo (DVC deps mu
     train: trainval
     test: test
 evaluate:
-  models: [base, sft, grpo/p3, distill/fast, distill/detailed, constant_velocity, ego_mlp, gt]
+  models: [base, sft, grpo/p3, distill/fast, distill/detailed, adaptive, constant_velocity, ego_mlp, gt]
+  modes: [fast, detailed, adaptive]  # adaptive: models/adaptive (the adaptive stage), scored in its own mode only
   navsim_cases: real/navsim/metric_cases  # p3-metric-case/1 JSONL made from the navsim metric cache (metrics/navsim_adapter.py)
 model:
   base: /models/Qwen2.5-VL-3B-Instruct  # a LOCAL folder (checked by base_model, linked into models/base); edit the path
@@ -65,3 +66,26 @@ distill:                  # the paper's two versions from the P3-GRPO model (nee
 launch:                   # 8 GPUs per node, DeepSpeed ZeRO-2 (ZeRO-3: infra/accelerate/zero3.yaml); nodes, rank and the
   num_processes: 8        #   rendezvous address come from the job (P3_NUM_MACHINES, P3_MACHINE_RANK, ...; docs/multi-node.md)
   config: infra/accelerate/zero2.yaml
+adaptive:                 # beyond the paper: the adaptive mode from the detailed chain's SFT model (docs/thinking-modes.md)
+  max_train_samples: 0
+  sft:
+    learning_rate: 2.0e-5 # as the cold-start SFT
+    per_device_train_batch_size: 1
+    num_train_epochs: 1
+    bf16: true
+    activation_checkpointing: true
+    dataloader_pin_memory: true
+    save_steps: 500
+  grpo:                   # as grpo.trainer at paper scale, group 8 so both choices occur in a group
+    learning_rate: 1.0e-6
+    num_generations: 8
+    temperature: 1.0
+    per_device_train_batch_size: 8
+    gradient_accumulation_steps: 4
+    num_train_epochs: 1
+    max_steps: -1
+    max_completion_length: 2048  # the detailed budget: an adaptive answer may reason
+    bf16: true
+    activation_checkpointing: true
+    dataloader_pin_memory: true
+    save_steps: 50

@@ -36,3 +36,5 @@ evaluate:
 distill:
   modes: []              # no distillation in the multi-seed study (P3-09: its 2-hour budget; the variants
                           #   without history or video have no full-prompt teacher)
+adaptive:
+  train: false            # the adaptive mode is not part of this study (its warm start and GRPO: docs/thinking-modes.md)

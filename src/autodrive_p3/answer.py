@@ -174,6 +174,22 @@ def parse(completion: Any, n_waypoints: int | None = None) -> P3Answer | ParseFa
     return _parse_text(text, n_waypoints)
 
 
+def thinks(completion: Any, n_waypoints: int | None = None) -> bool | None:
+    """Whether a completion reasons: True when it parses and a think section holds text (a detailed answer), False
+    for a fast one (every think section empty), None when it does not parse (it chose neither format).
+
+    In adaptive mode this is the model's choice: its first answer token either closes ``<think_perception>`` (fast)
+    or starts the reasoning. An answer that reasons in a later section only counts as reasoning too (it pays the
+    tokens).
+
+    >>> fast = render(P3Answer("", (), "", (), "", ((0.0, 1.0),)))
+    >>> thinks(fast), thinks(fast.replace("<think_planning>", "<think_planning>keep lane")), thinks("no tags")
+    (False, True, None)
+    """
+    a = parse(completion, n_waypoints)
+    return None if not a.ok else not a.is_fast
+
+
 @lru_cache(maxsize=16384)
 def _parse_text(text: str, n_waypoints: int | None) -> P3Answer | ParseFailure:
     # Cached: the four rewards of one GRPO step parse the same completions; results are immutable.
@@ -387,6 +403,7 @@ __all__ = [
     "PredictedObject",
     "completion_text",
     "parse",
+    "thinks",
     "parse_section",
     "render",
 ]
@@ -395,7 +412,22 @@ __all__ = [
 # --- The renderer of a labelled sample -------------------------------------------------------------------------
 
 Mode = Literal["detailed", "fast"]
-MODES = ("detailed", "fast")
+MODES = ("detailed", "fast")  # the two answer formats (target_text)
+# The prompt modes: the two formats, and adaptive, where the model chooses per scene whether to reason; its answer
+# is one of the two formats (docs/thinking-modes.md "Adaptive mode").
+PromptMode = Literal["detailed", "fast", "adaptive"]
+PROMPT_MODES = ("detailed", "fast", "adaptive")
+
+
+def answer_mode(mode: str) -> Mode:
+    """The format of a prompt mode's longest answer, which sizes its token budget: adaptive may reason (detailed).
+
+    >>> answer_mode("adaptive"), answer_mode("fast")
+    ('detailed', 'fast')
+    """
+    if mode not in PROMPT_MODES:
+        raise ValueError(f"mode must be one of {PROMPT_MODES}, got {mode!r}")
+    return "detailed" if mode == "adaptive" else mode  # type: ignore[return-value]
 
 
 def round_number(v: float, nd: int = 2) -> float:

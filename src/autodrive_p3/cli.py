@@ -206,7 +206,8 @@ def evaluate(
         None, help="NAVSIM metric cases folder (default: <data_dir>/<evaluate.navsim_cases>)"
     ),
     mode: str | None = typer.Option(
-        None, help="thinking mode: fast or detailed (default: the model's trained mode, else evaluate.modes[0])"
+        None,
+        help="thinking mode: fast, detailed or adaptive (default: the model's trained mode, else evaluate.modes[0])",
     ),
     backend: str | None = typer.Option(
         None, help="hf (in process) or openai (a vLLM server; default: evaluate.generation)"
@@ -231,8 +232,8 @@ def evaluate(
 
     if backend not in (None, "hf", "openai"):
         raise typer.BadParameter(f"--backend must be hf or openai, got {backend!r}")
-    if mode not in (None, "fast", "detailed"):
-        raise typer.BadParameter(f"--mode must be fast or detailed, got {mode!r}")
+    if mode not in (None, "fast", "detailed", "adaptive"):
+        raise typer.BadParameter(f"--mode must be fast, detailed or adaptive, got {mode!r}")
     p = load_params(_params(params))
     generation = p.evaluate.generation
     if backend is not None:

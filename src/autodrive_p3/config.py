@@ -477,6 +477,45 @@ class DistillConfig:
 
 
 @dataclass(frozen=True)
+class AdaptiveConfig:
+    """The adaptive thinking mode (stage ``adaptive``, stages/adaptive.py; beyond the paper).
+
+    From the chain's SFT model: a warm start on the adaptive prompt with a mix of fast and detailed targets (``sft``:
+    ``trl.SFTConfig`` verbatim; ``think_fraction`` of the prompts get the detailed one), so the model can write
+    both; then GRPO in adaptive mode (``grpo``: ``trl.GRPOConfig`` verbatim) on the P3 rewards plus the adaptive
+    term (``rewards.adaptive``): weight ``bonus``, 1 for a completion whose choice the group's rewards back (fast
+    when the fast answers' mean normalized reward is within ``margin`` of the detailed ones', detailed when it is
+    more than ``margin`` better).
+    """
+
+    train: bool  # false: the stage only writes models/adaptive/skipped.json (the DVC graph stays static)
+    sources: tuple[str, ...]  # benchmarks whose train prompts it trains on (NAVSIM adds the PDMS reward term)
+    max_train_samples: int  # prompts per source; 0 = the whole train split
+    think_fraction: float  # share of the warm-start prompts whose target reasons (the rest: the fast target)
+    margin: float  # normalized reward (in [0, 1]) a fast answer may lose against the detailed ones and still win
+    bonus: float  # weight of the adaptive reward term, in the units of rewards.weights
+    sft: dict[str, Any]
+    grpo: dict[str, Any]
+
+    def __post_init__(self) -> None:
+        if not self.sources or any(s not in ("nuscenes", "navsim") for s in self.sources):
+            raise ValueError(f"sources must be a non-empty subset of [nuscenes, navsim], got {list(self.sources)}")
+        if self.max_train_samples < 0:
+            raise ValueError("max_train_samples must be >= 0 (0 = the whole train split)")
+        if not 0.0 <= self.think_fraction <= 1.0:
+            raise ValueError(f"think_fraction must be in [0, 1], got {self.think_fraction}")
+        if not 0.0 <= self.margin <= 1.0 or self.bonus < 0:
+            raise ValueError(f"margin must be in [0, 1] and bonus >= 0, got {self.margin}, {self.bonus}")
+        for section, keys in (
+            ("sft", ("output_dir", "dataset_kwargs", "remove_unused_columns", "report_to", "seed")),
+            ("grpo", ("output_dir", "reward_weights", "report_to", "seed", "remove_unused_columns")),
+        ):
+            for key in keys:
+                if key in getattr(self, section):
+                    raise ValueError(f"{section}.{key} is set by the stage; remove it from params")
+
+
+@dataclass(frozen=True)
 class GenerationConfig:
     """How a policy answers: backend, sampling (greedy when temperature is 0), batching / concurrency."""
 
@@ -521,7 +560,7 @@ class EvaluateConfig:
     models: tuple[str, ...]  # model folders under models_dir, or baselines: constant_velocity, ego_mlp, gt
     benchmarks: tuple[str, ...]
     # thinking modes to score: each model folder in those it was trained for (stages/evaluate.py)
-    modes: tuple[Literal["fast", "detailed"], ...]
+    modes: tuple[Literal["fast", "detailed", "adaptive"], ...]
     max_samples: int  # per benchmark; 0 = the whole test split
     navsim_cases: str  # p3-metric-case/1 JSONL folder under common.data_dir (or absolute); token = metric_ref
     generation: GenerationConfig
@@ -536,7 +575,7 @@ class EvaluateConfig:
             raise ValueError("max_samples must be >= 0")
         if not self.modes or len(set(self.modes)) != len(self.modes):
             raise ValueError(
-                f"modes must be a non-empty list of fast / detailed without repeats, got {list(self.modes)}"
+                f"modes must be a non-empty list of fast / detailed / adaptive without repeats, got {list(self.modes)}"
             )
 
 
@@ -707,6 +746,7 @@ class Params:
     cot: CotConfig
     grpo: GRPOConfig
     distill: DistillConfig
+    adaptive: AdaptiveConfig
     register: RegisterConfig
     launch: LaunchConfig = LaunchConfig()  # how training stages start (one process / accelerate + DeepSpeed)
     ablations: AblationsConfig = AblationsConfig()  # the on-demand GRPO ablations ablations/dvc.yaml declares
@@ -848,6 +888,7 @@ def flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 
 
 __all__ = [
+    "AdaptiveConfig",
     "BuildDataConfig",
     "DatasetReportConfig",
     "CommonConfig",

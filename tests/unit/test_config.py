@@ -43,6 +43,10 @@ def test_every_params_section_has_a_dataclass(params_dict):
         (lambda d: d.update(nonsense={}), "nonsense: unknown key"),  # unknown section
         (lambda d: d.pop("tracking"), "tracking: missing key"),  # missing section
         (lambda d: d.update(common=[1, 2]), "common: expected a mapping"),  # section of the wrong shape
+        (lambda d: d["adaptive"].update(margin=1.5), "margin must be in [0, 1]"),  # a normalized reward
+        (lambda d: d["adaptive"].update(think_fraction=-0.1), "think_fraction must be in"),  # a share
+        (lambda d: d["adaptive"]["grpo"].update(reward_weights=[1]), "grpo.reward_weights is set by the stage"),
+        (lambda d: d["evaluate"].update(modes=["slow"]), "evaluate.modes[0]: expected one of"),  # a typo
     ],
 )
 def test_bad_params_raise_naming_file_and_key(tmp_path, params_dict, mutate, message):

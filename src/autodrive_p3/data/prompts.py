@@ -3,7 +3,8 @@
 The prompt is the paper's (appendix "Prompts"), with the sample's command, ego state and history filled in, and
 the clip as one video part: 6 frames for nuScenes (448x252, 3 s), 4 stitched frames for NAVSIM (672x168, 2 s),
 both at 2 fps. Two variants (the paper's dual thinking): ``detailed`` asks for the chain of thought in the think
-tags, ``fast`` asks for the same six tags with the think sections left empty.
+tags, ``fast`` asks for the same six tags with the think sections left empty. A third, ``adaptive`` (beyond the
+paper), lets the model decide per scene: reason in the think tags, or leave them empty (docs/thinking-modes.md).
 
 Processor inputs (:func:`video_kwargs`) pin what transformers would otherwise guess:
 
@@ -35,7 +36,7 @@ from typing import Any
 from PIL import Image
 from transformers.video_utils import VideoMetadata
 
-from autodrive_p3.answer import MODES, TAGS, Mode, points_text, round_number, target_text
+from autodrive_p3.answer import PROMPT_MODES, TAGS, PromptMode, points_text, round_number, target_text
 from autodrive_p3.types import Sample
 
 FPS = 2.0  # frames are 0.5 s apart in both benchmarks
@@ -55,6 +56,10 @@ _THINK = {
     "final answer in <answer> </answer> tags, respectively.",
     # Fast mode (paper, "dual thinking"): same structure, answers only.
     "fast": "Leave the <think> </think> tags empty and output only the final answer in <answer> </answer> tags.",
+    # Adaptive (beyond the paper): the model chooses; its first answer token is the choice (answer.thinks).
+    "adaptive": "Decide whether this scene needs reasoning. If it does, output the step-by-step Chain-of-Thought "
+    "(CoT) reasoning process in <think> </think> tags; if it does not, leave the <think> </think> tags empty. Output "
+    "the final answer in <answer> </answer> tags.",
 }
 _STATE = {
     "nuscenes": "Ego Future Action is {command}. You current vehicle speed is {speed} m/s, and the historical "
@@ -74,10 +79,10 @@ def clip_seconds(sample: Sample) -> int:
     return round(len(sample.frames) / FPS)
 
 
-def prompt_text(sample: Sample, mode: Mode) -> str:
+def prompt_text(sample: Sample, mode: PromptMode) -> str:
     """The user text of the prompt for ``sample`` in ``mode``."""
-    if mode not in MODES:
-        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    if mode not in PROMPT_MODES:
+        raise ValueError(f"mode must be one of {PROMPT_MODES}, got {mode!r}")
     state = _STATE[sample.source].format(
         command=COMMAND_TEXT[sample.command],
         speed=round_number(sample.speed),
@@ -87,8 +92,9 @@ def prompt_text(sample: Sample, mode: Mode) -> str:
     return "\n".join([_INTRO.format(seconds=clip_seconds(sample)), _FORMAT, _THINK[mode], state])
 
 
-def messages(sample: Sample, mode: Mode, with_answer: bool = False) -> list[dict[str, Any]]:
-    """Chat messages: one user turn (a video part, then the prompt); optionally the assistant target turn."""
+def messages(sample: Sample, mode: PromptMode, with_answer: bool = False) -> list[dict[str, Any]]:
+    """Chat messages: one user turn (a video part, then the prompt); optionally the assistant target turn (fast or
+    detailed: an adaptive target is one of the two, chosen by the caller)."""
     out: list[dict[str, Any]] = [
         {"role": "user", "content": [{"type": "video"}, {"type": "text", "text": prompt_text(sample, mode)}]}
     ]
@@ -166,7 +172,7 @@ def encode_clips(processor, conversations: list[list[dict]], clips: list[list[Im
     return processor(text=texts, videos=clips, videos_kwargs=video_kwargs(clips), padding=True, return_tensors="pt")
 
 
-def encode(processor, samples: list[Sample], mode: Mode, root: str | Path = ".", with_answer: bool = False):
+def encode(processor, samples: list[Sample], mode: PromptMode, root: str | Path = ".", with_answer: bool = False):
     """:func:`encode_clips` for samples: their prompts (and answers, ``with_answer``) and their frames."""
     return encode_clips(
         processor,

@@ -1,7 +1,8 @@
 """Where a benchmark's P3 samples live, and reading one split of them for a thinking mode.
 
 ``fast`` mode needs only labels (``data/p3/<source>/samples.parquet``, written by build_data); ``detailed`` mode
-needs the chains of thought (``data/p3/<source>/cot.parquet``, same schema, written by the cot stage).
+needs the chains of thought (``data/p3/<source>/cot.parquet``, same schema, written by the cot stage); so does
+``adaptive`` mode (its answers may reason).
 
 Example:
     >>> samples_file("data", "nuscenes", "fast").as_posix()
@@ -17,7 +18,7 @@ from pathlib import Path
 from autodrive_p3.data.store import read_samples
 from autodrive_p3.types import SOURCES, Sample
 
-FILES = {"fast": "samples.parquet", "detailed": "cot.parquet"}
+FILES = {"fast": "samples.parquet", "detailed": "cot.parquet", "adaptive": "cot.parquet"}
 
 
 def samples_file(data_dir: str | Path, source: str, mode: str) -> Path:

@@ -104,6 +104,7 @@ def _plan_row(sample: Sample, plan: Any) -> dict[str, Any]:
         "parsed": ok,
         "failure": "" if ok else "bad_trajectory",
         "fallback": not ok,
+        "thinks": None,  # no text: no thinking choice
         "planning": points,
         "perception": math.nan,
         "prediction": math.nan,

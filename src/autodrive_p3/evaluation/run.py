@@ -25,6 +25,7 @@ from typing import Any
 
 import pyarrow as pa
 
+from autodrive_p3.answer import answer_mode
 from autodrive_p3.config import GenerationConfig, Params
 from autodrive_p3.data.store import read_samples, write_table
 from autodrive_p3.evaluation.baselines import BASELINES, BaselinePolicy, EgoMLP
@@ -61,7 +62,7 @@ def resolve_model(model: str, models_dir: str | Path, tracking_uri: str | None =
         ref = resolve_reference(model, models_dir, tracking_uri)
         return ref.model, ref.path
     for folder in (Path(model), Path(models_dir) / model):
-        if (folder / "skipped.json").is_file():  # a distill@<mode> left out of distill.modes (stages/distill.py)
+        if (folder / "skipped.json").is_file():  # a distill@<mode> not in distill.modes, adaptive.train false
             import json
 
             reason = json.loads((folder / "skipped.json").read_text()).get("reason", "not trained")
@@ -234,7 +235,7 @@ def evaluate_model(
 
         mode = resolve_mode(folder, mode or "auto", "--mode", default=params.evaluate.modes[0])
     answers = None  # fast mode: the train split's labels
-    if mode == "detailed":  # the chains of thought beside the samples (the cot stage's file)
+    if answer_mode(mode) == "detailed":  # the chains of thought beside the samples (the cot stage's file)
         answers = lambda: [s for s in read_samples(samples_path.with_name("cot.parquet")) if s.split == "train"]  # noqa: E731
     policy = make_policy(name, folder, params, train, answers, generation, root, mode=mode)
     generations = answer(policy, tests, mode, prompt_inputs(name, params)[0], f"{name} {benchmark}")

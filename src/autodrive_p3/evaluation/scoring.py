@@ -2,8 +2,10 @@
 
 Per sample (one row of ``predictions.parquet``, :func:`score_answer`): the raw answer, whether it parsed
 (``answer.parse`` with the benchmark's waypoint count) and why not, the trajectory scored, whether it is the
-fallback, the perception and prediction scores (the rewards' detection terms, ``metrics.scores``), latency and
-generated tokens.
+fallback, whether it reasons (``thinks``: a think section holds text; None when it did not parse), the perception
+and prediction scores (the rewards' detection terms, ``metrics.scores``), latency and generated tokens.
+``think_fraction`` is the share of the parsed answers that reason: 0 for a fast model, 1 for a detailed one, the
+scenes an adaptive model chose to reason on (docs/thinking-modes.md).
 
 Unparsable answers (documented fallback): they count in ``unparsable_rate``, score 0 for perception and
 prediction, and are planned by the constant-velocity baseline (:func:`baselines.constant_velocity`) for L2,
@@ -62,6 +64,7 @@ def score_answer(sample: Sample, text: str) -> dict[str, Any]:
         "parsed": bool(a.ok),
         "failure": "" if a.ok else a.reason,
         "fallback": not a.ok,
+        "thinks": (not a.is_fast) if a.ok else None,
         "planning": plan,
         "perception": perc,
         "prediction": pred,
@@ -83,9 +86,13 @@ def score_answers(samples: list[Sample], generations: list[Generation], perceive
 
 
 def answer_summary(rows: list[dict[str, Any]]) -> dict[str, float]:
-    """Sample count, parse rate, perception / prediction means (NaN rows, trajectory-only answers, left out)."""
+    """Sample count, parse rate, perception / prediction means (NaN rows, trajectory-only answers, left out) and the
+    think fraction of the parsed answers (left out when none parsed)."""
     n = len(rows)
     out = {"n": float(n), "unparsable_rate": sum(not r["parsed"] for r in rows) / n}
+    choices = [r["thinks"] for r in rows if r["thinks"] is not None]
+    if choices:
+        out["think_fraction"] = sum(choices) / len(choices)
     for key in ("perception", "prediction"):
         vals = [r[key] for r in rows if not math.isnan(r[key])]
         if vals:

@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 
-from autodrive_p3.answer import Mode, target_text
+from autodrive_p3.answer import answer_mode, target_text
 from autodrive_p3.types import Sample
 
 MARGIN = 0.25  # 25 % above the longest training answer
@@ -37,11 +37,12 @@ def answer_budget(tokenizer, answers: Iterable[str], margin: float = MARGIN, min
     return max(minimum, math.ceil((1 + margin) * max(lengths)))
 
 
-def sample_budget(tokenizer, samples: Iterable[Sample], mode: Mode, margin: float = MARGIN) -> int:
-    """:func:`answer_budget` of the samples' target answers in ``mode`` (:func:`answer.target_text`)."""
-    return answer_budget(tokenizer, [target_text(s, mode) for s in samples], margin)
+def sample_budget(tokenizer, samples: Iterable[Sample], mode: str, margin: float = MARGIN) -> int:
+    """:func:`answer_budget` of the samples' target answers in ``mode`` (:func:`answer.target_text`; adaptive mode
+    may reason: its budget is the detailed one, :func:`answer.answer_mode`)."""
+    return answer_budget(tokenizer, [target_text(s, answer_mode(mode)) for s in samples], margin)
 
 
-def resolve_budget(value: int, tokenizer, samples: Iterable[Sample], mode: Mode) -> int:
+def resolve_budget(value: int, tokenizer, samples: Iterable[Sample], mode: str) -> int:
     """``value`` if it is set (> 0), else the budget derived from ``samples`` (0 = derive)."""
     return value if value > 0 else sample_budget(tokenizer, samples, mode)

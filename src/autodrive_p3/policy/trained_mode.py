@@ -28,7 +28,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from autodrive_p3.answer import MODES
+from autodrive_p3.answer import PROMPT_MODES
 
 FILE = "p3_mode.json"
 SCHEMA = "p3-mode/1"
@@ -47,9 +47,9 @@ class TrainedMode:
 
 def write_trained_mode(folder: str | Path, modes: Sequence[str], key: str) -> Path:
     """Record ``modes`` (chosen by params key ``key``) in ``folder/p3_mode.json``."""
-    bad = [m for m in modes if m not in MODES]
+    bad = [m for m in modes if m not in PROMPT_MODES]
     if not modes or bad:
-        raise ValueError(f"modes must be a non-empty subset of {MODES}, got {list(modes)}")
+        raise ValueError(f"modes must be a non-empty subset of {PROMPT_MODES}, got {list(modes)}")
     path = Path(folder) / FILE
     path.write_text(json.dumps({"schema": SCHEMA, "modes": list(modes), "key": key}, indent=1) + "\n")
     return path
@@ -69,8 +69,8 @@ def read_trained_mode(folder: str | Path) -> TrainedMode | None:
             f"{path}: schema must be {SCHEMA!r}, got {raw.get('schema') if isinstance(raw, dict) else raw!r}"
         )
     modes, key = raw.get("modes"), raw.get("key")
-    if not isinstance(modes, list) or not modes or any(m not in MODES for m in modes):
-        raise ValueError(f"{path}: modes must be a non-empty list from {MODES}, got {modes!r}")
+    if not isinstance(modes, list) or not modes or any(m not in PROMPT_MODES for m in modes):
+        raise ValueError(f"{path}: modes must be a non-empty list from {PROMPT_MODES}, got {modes!r}")
     if not isinstance(key, str) or not key:
         raise ValueError(f"{path}: key must name the params key that chose the mode, got {key!r}")
     return TrainedMode(tuple(modes), key, path)
@@ -124,12 +124,15 @@ def model_modes(params, folders: dict[str, Path | None]) -> dict[str, list[str]]
     before any model loads. ``params``: the whole params (``evaluate.modes``, ``sft.mode``).
 
     A trained folder is scored in those of ``evaluate.modes`` it was trained for; a folder without a record (the
-    untrained base) in the modes of the trained folders beside it (none: ``sft.mode``); a baseline once."""
+    untrained base) in the fast / detailed modes of the trained folders beside it (none: ``sft.mode``; never
+    adaptive: an untrained model has no choice to measure, and the detailed budget would only time its noise); a
+    baseline once."""
     cfg = params.evaluate
     records = [read_trained_mode(f) for f in folders.values() if f is not None]
-    chain = [m for m in cfg.modes if any(r is not None and m in r.modes for r in records)]
+    chain = [m for m in cfg.modes if m != "adaptive" and any(r is not None and m in r.modes for r in records)]
     if not chain:  # no trained folder to follow: the chain's own setting
-        chain = [params.sft.mode] if params.sft.mode in cfg.modes else list(cfg.modes)
+        chain = [params.sft.mode] if params.sft.mode in cfg.modes else [m for m in cfg.modes if m != "adaptive"]
+        chain = chain or list(cfg.modes)
     out = {n: scored_modes(f, cfg.modes, "evaluate.modes", chain) for n, f in folders.items() if f is not None}
     return {n: out.get(n) or chain[:1] for n in folders}  # a baseline once: its answers ignore the mode
 

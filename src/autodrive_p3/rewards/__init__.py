@@ -8,7 +8,8 @@
 
 The ``pdms`` entry of ``REWARDS`` has no metric cases; it returns None (not applicable) for nuScenes samples and
 raises on a NAVSIM sample. Pure per-sample scores (also the evaluation's perception / prediction scores) are in
-:mod:`autodrive_p3.metrics.scores`.
+:mod:`autodrive_p3.metrics.scores`. The adaptive mode's group term (``rewards.adaptive``, built by the adaptive
+stage over these) compares a group's fast and detailed answers.
 
 Example:
     >>> sorted(REWARDS)
@@ -22,6 +23,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 
 from autodrive_p3.config import RewardsConfig
+from autodrive_p3.rewards.adaptive import AdaptiveReward, ThinksReward, adaptive_bonus
 from autodrive_p3.rewards.functions import (
     FormatReward,
     PdmsReward,
@@ -71,6 +73,9 @@ def build_rewards(
 
 __all__ = [
     "REWARDS",
+    "AdaptiveReward",
+    "ThinksReward",
+    "adaptive_bonus",
     "FormatReward",
     "PdmsReward",
     "PerceptionReward",

@@ -58,3 +58,14 @@ def test_wrong_frame_size_names_the_file(tmp_path, processor):
     Image.new("RGB", (100, 50)).save(tmp_path / s.frames[2])
     with pytest.raises(PromptError, match=s.frames[2].split("/")[-1]):
         encode(processor, [s], "fast", tmp_path)
+
+
+def test_the_adaptive_prompt_leaves_the_choice_to_the_model(tmp_path):
+    s = make_sample(tmp_path, "nuscenes")
+    adaptive, fast, detailed = (prompt_text(s, m) for m in ("adaptive", "fast", "detailed"))
+    assert "Decide whether this scene needs reasoning" in adaptive and "Chain-of-Thought" in adaptive
+    assert len({adaptive, fast, detailed}) == 3
+    # the same format and scene fields: only the thinking instruction differs
+    assert adaptive.splitlines()[:2] == fast.splitlines()[:2] and adaptive.splitlines()[-1] == fast.splitlines()[-1]
+    with pytest.raises(ValueError, match="mode must be one of"):
+        messages(s, "adaptive", with_answer=True)  # an adaptive target is fast or detailed, chosen by the caller

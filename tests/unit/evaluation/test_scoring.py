@@ -83,6 +83,17 @@ def test_nuscenes_hand_computed(tmp_path, nuscenes):
         assert [m[f"{conv}/collision_{t}s"] for t in (1, 2, 3)] == pytest.approx([50.0, 50.0, 50.0])
 
 
+def test_think_fraction_is_the_share_of_parsed_answers_that_reason(tmp_path):
+    samples = [make_sample(tmp_path, "nuscenes", i, "test") for i in range(3)]
+    # make_sample carries think texts: one detailed answer, one fast, one unparsable (enters neither side)
+    texts = [target_text(samples[0], "detailed"), target_text(samples[1], "fast"), "I would keep the lane."]
+    rows = score_answers(samples, scripted(samples, texts), perceives=True)
+    assert [r["thinks"] for r in rows] == [True, False, None]
+    assert summary(rows)["think_fraction"] == 0.5
+    none_parsed = score_answers(samples[:1], scripted(samples[:1], ["no tags"]), perceives=True)
+    assert "think_fraction" not in summary(none_parsed)
+
+
 def test_gt_baseline_is_perfect_and_trajectory_baselines_skip_perception(tmp_path, nuscenes):
     occupancy = tmp_path / "occ.parquet"
     write_occupancy(occupancy, [{"metric_ref": s.metric_ref, "valid": [True] * 6, "boxes": []} for s in nuscenes])

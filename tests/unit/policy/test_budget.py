@@ -45,3 +45,11 @@ def test_zero_budget_in_params_is_allowed_but_negative_is_not():
     assert dataclasses.replace(gen, max_new_tokens=0).max_new_tokens == 0
     with pytest.raises(ValueError, match="max_new_tokens"):
         dataclasses.replace(gen, max_new_tokens=-1)
+
+
+def test_the_adaptive_budget_is_the_detailed_one(tokenizer, samples):
+    # an adaptive answer may reason: its budget must hold the longest detailed answer
+    assert sample_budget(tokenizer, samples, "adaptive") == sample_budget(tokenizer, samples, "detailed")
+    assert sample_budget(tokenizer, samples, "detailed") > sample_budget(tokenizer, samples, "fast")
+    with pytest.raises(ValueError, match="mode must be one of"):
+        sample_budget(tokenizer, samples, "slow")

@@ -55,3 +55,30 @@ def test_scored_modes(tmp_path):
     with pytest.raises(ModeMismatchError, match=r"evaluate.modes is \['fast'\].*detailed mode \(sft.mode"):
         scored_modes(sft, ["fast"], "evaluate.modes", [])
     assert json.loads((sft / FILE).read_text())["modes"] == ["detailed"]
+
+
+def test_an_adaptive_folder_is_scored_in_adaptive_mode_only_and_the_base_never_is(tmp_path):
+    import dataclasses
+
+    from autodrive_p3.config import load_params
+    from autodrive_p3.policy.trained_mode import model_modes
+    from tests.conftest import REPO_ROOT
+
+    adaptive, sft, base = tmp_path / "adaptive", tmp_path / "sft", tmp_path / "base"
+    for folder, mode, key in ((adaptive, "adaptive", "adaptive"), (sft, "fast", "sft.mode")):
+        folder.mkdir()
+        write_trained_mode(folder, [mode], key)
+    p = load_params(REPO_ROOT / "params.yaml")
+    every = dataclasses.replace(p, evaluate=dataclasses.replace(p.evaluate, modes=("fast", "detailed", "adaptive")))
+    folders = {"base": base, "sft": sft, "adaptive": adaptive, "gt": None}
+    # the untrained base follows the fast / detailed chain beside it, never adaptive (it has no choice to measure)
+    assert model_modes(every, folders) == {"base": ["fast"], "sft": ["fast"], "adaptive": ["adaptive"], "gt": ["fast"]}
+    only_adaptive = {"base": base, "adaptive": adaptive}
+    assert model_modes(every, only_adaptive) == {"base": ["fast"], "adaptive": ["adaptive"]}  # sft.mode: fast
+    # an adaptive folder without adaptive in evaluate.modes is refused, naming the keys
+    with pytest.raises(ModeMismatchError, match=r"evaluate.modes is \['fast', 'detailed'\], but .*adaptive mode "):
+        model_modes(p, folders)
+    # a fast or detailed prompt to an adaptive model (autodrive-p3 evaluate --mode) is refused likewise
+    with pytest.raises(ModeMismatchError, match=r"--mode is 'fast', but .* was trained in adaptive mode \(adaptive, "):
+        resolve_mode(adaptive, "fast", "--mode")
+    assert resolve_mode(adaptive, "auto", "--mode") == "adaptive"
