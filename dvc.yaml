@@ -185,6 +185,7 @@ stages:
       - ${common.models_dir}/grpo/${grpo.variant}
       - ${common.models_dir}/distill/fast
       - ${common.models_dir}/distill/detailed
+      - ${common.models_dir}/adaptive
       - ${common.data_dir}/p3/nuscenes/samples.parquet
       - ${common.data_dir}/p3/nuscenes/occupancy.parquet
       - ${common.data_dir}/p3/navsim/samples.parquet
@@ -233,6 +234,7 @@ stages:
       - ${common.models_dir}/grpo/${grpo.variant}
       - ${common.models_dir}/distill/fast
       - ${common.models_dir}/distill/detailed
+      - ${common.models_dir}/adaptive
       - ${common.data_dir}/p3/nuscenes/samples.parquet
       - ${common.data_dir}/p3/nuscenes/occupancy.parquet
       - ${common.data_dir}/p3/navsim/samples.parquet

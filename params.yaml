@@ -150,9 +150,9 @@ sft:
     dataloader_num_workers: 0
 
 evaluate:
-  models: [base, sft, grpo/p3, distill/fast, constant_velocity, ego_mlp, gt]  # folders under models_dir (grpo/<grpo.variant>, distill/<mode>), or the baselines
+  models: [base, sft, grpo/p3, distill/fast, adaptive, constant_velocity, ego_mlp, gt]  # folders under models_dir (grpo/<grpo.variant>, distill/<mode>, adaptive), or the baselines
   benchmarks: [nuscenes, navsim]
-  modes: [fast, detailed] # each model folder is scored in those of these modes it was trained for (p3_mode.json);
+  modes: [fast, detailed, adaptive]  # each model folder is scored in those of these modes it was trained for (p3_mode.json);
                           #   the untrained base in its neighbours' modes; reports/evaluate/runtime.md per mode
   max_samples: 0          # per benchmark; 0 = the whole test split
   navsim_cases: world/navsim/metric_cases  # p3-metric-case/1 JSONL folder, relative to common.data_dir (or absolute)
@@ -343,7 +343,8 @@ adaptive:                 # the adaptive thinking mode, DVC stage adaptive (stag
 
 register:                 # the model registry (stages/register.py, docs/registry.md): one registered model per
                           #   benchmark and mode, <tracking.registered_model>-<benchmark>-<mode>
-  skip: [base]            # evaluate.models never registered (base: the untrained tiny model); baselines never are
+  skip: [base, adaptive]  # evaluate.models never registered (base: the untrained tiny model; adaptive: a few-step
+                          #   measurement of the mode, not a candidate: docs/thinking-modes.md); baselines never are
   primary:                # the metric that must win against each reference: paired-bootstrap 95 % CI lower bound > 0
     nuscenes: stp3/l2_avg
     navsim: pdms_v1

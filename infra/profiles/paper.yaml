@@ -51,6 +51,7 @@ grpo:
     save_steps: 50
     use_vllm: false       # video prompts: HF rollouts (TRL's vLLM client carries images only, docs/grpo.md)
 register:
+  skip: [base]             # the adaptive model is registered too (the default skips it: a few-step measurement)
   baseline_gate: required  # a Qwen2.5-VL-3B candidate must beat constant velocity and the ego MLP to be promoted
 distill:                  # the paper's two versions from the P3-GRPO model (needs sft.mode: detailed for the detailed one)
   modes: [fast, detailed]

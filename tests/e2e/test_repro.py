@@ -75,7 +75,7 @@ def test_dvc_repro_runs_every_stage(repro):
     stages = [line.split("'")[1] for line in first.stdout.splitlines() if line.startswith("Running stage")]
     assert {"world", "build_data", "cot", "dataset_report", "base_model", "sft", "evaluate", "grpo"} <= set(stages)
     # rejection-sampling distillation: the fast student is trained and scored; detailed is left out of distill.modes
-    assert {"distill@fast", "distill@detailed"} <= set(stages)
+    assert {"distill@fast", "distill@detailed", "adaptive"} <= set(stages)
     distilled = json.loads((repo / "reports/distill/fast/metrics.json").read_text())
     assert 0 < distilled["kept_fraction"] <= 1 and distilled["reward_mean_kept"] >= distilled["reward_mean_all"]
     assert json.loads((repo / "reports/distill/detailed/metrics.json").read_text()) == {"skipped": 1.0}
@@ -92,6 +92,9 @@ def test_dvc_repro_runs_every_stage(repro):
     runtime = (repo / "reports/evaluate/runtime.md").read_text()
     assert "| sft | fast |" in runtime and "| grpo/p3 | fast |" in runtime and "| base | fast |" in runtime
     assert "| distill/fast | fast |" in runtime
+    # the adaptive model (trained by the adaptive stage) is scored once, in its own mode, beside the fast ones
+    assert "| adaptive | adaptive |" in runtime and "adaptive" in metrics
+    assert json.loads((repo / "reports/adaptive/metrics.json").read_text())["grpo_steps"] == 2.0
     assert {"register", "report"} <= set(stages)
 
 

@@ -21,7 +21,7 @@ def test_checkout_restores_the_predictions(tmp_path):
     write_eval_fixture(repo)
     for bench in ("nuscenes", "navsim"):  # a dep of the stage (the detailed-mode budget); fast mode never reads it
         shutil.copy(repo / f"data/p3/{bench}/samples.parquet", repo / f"data/p3/{bench}/cot.parquet")
-    for model in ("base", "sft", "grpo/p3", "distill/fast", "distill/detailed"):  # the deps; baselines answer
+    for model in ("base", "sft", "grpo/p3", "distill/fast", "distill/detailed", "adaptive"):  # deps; baselines answer
         (repo / "models" / model).mkdir(parents=True)
         (repo / "models" / model / "config.json").write_text("{}")
     params = yaml.safe_load((repo / "params.yaml").read_text())
@@ -68,7 +68,8 @@ def test_checkout_after_a_failed_repro_restores_the_last_good_outputs(tmp_path):
     write_eval_fixture(repo)
     for bench in ("nuscenes", "navsim"):
         shutil.copy(repo / f"data/p3/{bench}/samples.parquet", repo / f"data/p3/{bench}/cot.parquet")
-    for model in ("base", "sft", "grpo/p3"):  # config.json "{}": loading sft fails
+    # the stage's model deps must exist; config.json "{}": loading sft fails
+    for model in ("base", "sft", "grpo/p3", "distill/fast", "distill/detailed", "adaptive"):
         (repo / "models" / model).mkdir(parents=True)
         (repo / "models" / model / "config.json").write_text("{}")
     params = yaml.safe_load((repo / "params.yaml").read_text())

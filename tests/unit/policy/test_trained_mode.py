@@ -70,14 +70,16 @@ def test_an_adaptive_folder_is_scored_in_adaptive_mode_only_and_the_base_never_i
         write_trained_mode(folder, [mode], key)
     p = load_params(REPO_ROOT / "params.yaml")
     every = dataclasses.replace(p, evaluate=dataclasses.replace(p.evaluate, modes=("fast", "detailed", "adaptive")))
+    assert every == p  # the default scores all three
     folders = {"base": base, "sft": sft, "adaptive": adaptive, "gt": None}
     # the untrained base follows the fast / detailed chain beside it, never adaptive (it has no choice to measure)
     assert model_modes(every, folders) == {"base": ["fast"], "sft": ["fast"], "adaptive": ["adaptive"], "gt": ["fast"]}
     only_adaptive = {"base": base, "adaptive": adaptive}
     assert model_modes(every, only_adaptive) == {"base": ["fast"], "adaptive": ["adaptive"]}  # sft.mode: fast
     # an adaptive folder without adaptive in evaluate.modes is refused, naming the keys
+    without = dataclasses.replace(p, evaluate=dataclasses.replace(p.evaluate, modes=("fast", "detailed")))
     with pytest.raises(ModeMismatchError, match=r"evaluate.modes is \['fast', 'detailed'\], but .*adaptive mode "):
-        model_modes(p, folders)
+        model_modes(without, folders)
     # a fast or detailed prompt to an adaptive model (autodrive-p3 evaluate --mode) is refused likewise
     with pytest.raises(ModeMismatchError, match=r"--mode is 'fast', but .* was trained in adaptive mode \(adaptive, "):
         resolve_mode(adaptive, "fast", "--mode")
