@@ -67,11 +67,20 @@ bench: setup
 # Mutation testing (docs/mutation.md): mutmut on metrics/, rewards/, answer.py and boxes.py ([tool.mutmut] in
 # pyproject.toml), each mutant against the unit tests that cover it. The whole scope is ~5,100 mutants, more than
 # one sitting on 2 cores, so a run is time-boxed (MUTATE_TIMEOUT, stopped with SIGINT) and the next run resumes
-# from the results kept in mutants/. MUTANTS narrows it: make mutate MUTANTS='autodrive_p3.metrics.scores*'
+# from the results kept in mutants/. MUTANTS narrows it: make mutate MUTANTS='autodrive_p3.metrics.scores*'.
+# MUTATE_CHILDREN: mutants run at once (2 = both cores; 1 when the machine is shared). mutmut re-runs every mutant
+# named on its command line, so once mutants/ exists the run is given only the mutants of MUTANTS not killed yet
+# (mutation_score.py --todo: not run, or survived); MUTATE_FRESH=1 re-runs them all (after editing the source).
 MUTANTS ?= *
 MUTATE_TIMEOUT ?= 28m
+MUTATE_CHILDREN ?= 2
+MUTATE_FRESH ?=
 mutate: setup
-	-timeout -s INT $(MUTATE_TIMEOUT) $(BIN)/mutmut run --max-children 2 '$(MUTANTS)'
+	-set -f; if [ -d mutants ] && [ -z "$(MUTATE_FRESH)" ]; then \
+		names=$$($(BIN)/python benchmarks/mutation_score.py --todo '$(MUTANTS)') || exit 1; \
+		if [ -z "$$names" ]; then echo "mutate: every mutant of $(MUTANTS) is killed"; exit 0; fi; \
+	else names='$(MUTANTS)'; fi; \
+	timeout -s INT $(MUTATE_TIMEOUT) $(BIN)/mutmut run --max-children $(MUTATE_CHILDREN) $$names
 	$(BIN)/python benchmarks/mutation_score.py '$(MUTANTS)'
 
 # The cross-checked reference fixtures (tests/fixtures/reference/README.md: the reference environment and its

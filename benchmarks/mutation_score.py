@@ -6,6 +6,11 @@ listed with the command that shows their diff; each one examined goes into docs/
 now kills it or the reason it is equivalent.
 
     .venv/bin/python benchmarks/mutation_score.py [PATTERN]     # e.g. 'autodrive_p3.metrics.scores*'
+    .venv/bin/python benchmarks/mutation_score.py --todo PATTERN   # the mutants of PATTERN not killed yet
+
+``--todo`` is what ``make mutate`` resumes with: mutmut re-runs *every* mutant matching a name or pattern given on
+its command line, decided or not, so a time-boxed run given the pattern again would start over. Listing the
+mutants not killed yet (not run, and the survivors, which a new test may now kill) makes the next run resume.
 """
 
 from __future__ import annotations
@@ -27,11 +32,23 @@ def module_of(mutant: str) -> str:
     return re.split(r"\.x_|\.xǁ", mutant, maxsplit=1)[0]
 
 
-def main(pattern: str = "*") -> int:
+def results(pattern: str) -> list[dict[str, str]]:
+    """``{"name", "status"}`` of every mutant matching ``pattern``, from ``mutmut results --all true``."""
     mutmut = Path(sys.executable).with_name("mutmut")
     out = subprocess.run([str(mutmut), "results", "--all", "true"], capture_output=True, text=True, check=True)
     rows = [m.groupdict() for m in map(LINE.match, out.stdout.splitlines()) if m]
-    rows = [r for r in rows if fnmatch.fnmatch(r["name"], pattern)]
+    return [r for r in rows if fnmatch.fnmatch(r["name"], pattern)]
+
+
+def todo(pattern: str) -> int:
+    for r in results(pattern):
+        if r["status"] not in KILLED:
+            print(r["name"])
+    return 0
+
+
+def main(pattern: str = "*") -> int:
+    rows = results(pattern)
     per_module: dict[str, Counter] = defaultdict(Counter)
     for r in rows:
         per_module[module_of(r["name"])][r["status"]] += 1
@@ -57,4 +74,6 @@ def _line(module: str, counts: Counter) -> None:
 
 
 if __name__ == "__main__":
+    if sys.argv[1:2] == ["--todo"]:
+        sys.exit(todo(*sys.argv[2:3]))
     sys.exit(main(*sys.argv[1:2]))

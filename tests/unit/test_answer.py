@@ -3,11 +3,13 @@ completions) and the renderer of a labelled sample."""
 
 from __future__ import annotations
 
+import json
 import random
 
 import pytest
 
 from autodrive_p3.answer import (
+    MAX_CHARS,
     TAGS,
     P3Answer,
     ParseFailure,
@@ -15,6 +17,7 @@ from autodrive_p3.answer import (
     PredictedObject,
     completion_text,
     parse,
+    points_text,
     render,
     target_text,
 )
@@ -109,6 +112,152 @@ def test_failures(text, reason, tag):
     assert f.detail
 
 
+# Every failure names what went wrong in its detail (the CoT verification and the eval reports show it): the exact
+# text per reason, including the truncations that keep a detail short.
+DETAIL_CASES = [
+    # a closing tag missing: the detail shows the closing form
+    (six().replace("</answer_planning>", ""), "missing_tag", "answer_planning", "</answer_planning> not found"),
+    # an opening tag missing (not only a closing one)
+    (six().replace("<think_perception>", ""), "missing_tag", "think_perception", "<think_perception> not found"),
+    # an opening tag repeated
+    (six() + "<answer_planning>", "duplicate_tag", "answer_planning", "<answer_planning> occurs 2 times"),
+    # first out-of-order tag an opening one where an opening one was due
+    (
+        six().replace("perception", "TMP").replace("prediction", "perception").replace("TMP", "prediction"),
+        "tag_order",
+        "think_prediction",
+        "expected <think_perception>, found <think_prediction>",
+    ),
+    # an opening tag where a closing one was due (nested sections)
+    (
+        six().replace("</think_perception>\n<answer_perception>", "<answer_perception></think_perception>"),
+        "tag_order",
+        "answer_perception",
+        "expected </think_perception>, found <answer_perception>",
+    ),
+    # a closing tag where an opening one was due
+    (
+        six()
+        .replace("<answer_perception>", "QQ")
+        .replace("</answer_perception>", "<answer_perception>")
+        .replace("QQ", "</answer_perception>"),
+        "tag_order",
+        "answer_perception",
+        "expected <answer_perception>, found </answer_perception>",
+    ),
+    # text between the last two sections (the gaps are checked up to the last one)
+    (
+        six().replace("</think_planning>\n", "</think_planning> and then "),
+        "extra_text",
+        None,
+        "text outside the tags: 'and then'",
+    ),
+    # the snippet of extra text is cut at 40 characters
+    ("x" * 50 + six(), "extra_text", None, f"text outside the tags: {'x' * 40!r}"),
+    # a whitespace-only answer section
+    (six(ap="  "), "bad_json", "answer_perception", "empty answer section"),
+    # JSON nested beyond Python's recursion limit
+    (six(al="[" * 5000 + "]" * 5000), "bad_json", "answer_planning", "nested too deeply"),
+    # Python's int-parsing limit: its message cut at 120 characters
+    (
+        six(al="[[" + "1" * 5000 + ", 1]]"),
+        "bad_json",
+        "answer_planning",
+        "Exceeds the limit (4300 digits) for integer string conversion: value has 5000 digits; use "
+        "sys.set_int_max_str_digits() t",
+    ),
+    # every coordinate a string (not only the first)
+    (six(al='[["0", "1"]]'), "bad_schema", "answer_planning", "[0]: expected a number, got '0'"),
+    (six(al="[[" + "9" * 400 + ", 1]]"), "bad_schema", "answer_planning", "[0]: number out of range (400 digits)"),
+    (six(al="[[NaN, 1]]"), "bad_schema", "answer_planning", "[0]: non-finite number nan"),
+    # a 100-number box: the detail cut at 160 characters
+    (
+        six(ap=json.dumps([{"bbox_2d": list(range(100)), "label": "car"}])),
+        "bad_schema",
+        "answer_perception",
+        "[0].bbox_2d: expected [x1, y1, x2, y2], got [" + ", ".join(map(str, range(31))) + ", 3",
+    ),
+    (
+        six(ap='[{"bbox_2d": [0, 0, "1", 1], "label": "car"}]'),
+        "bad_schema",
+        "answer_perception",
+        "[0].bbox_2d: expected a number, got '1'",
+    ),
+    (
+        six(ap='[{"bbox_2d": [0, 0, 1000001, 1], "label": "car"}]'),
+        "absurd_value",
+        "answer_perception",
+        "[0].bbox_2d: |coordinate| above 1e+06 px",
+    ),
+    (
+        six(ap='{"bbox_2d": [1, 2, 3, 4]}'),
+        "bad_schema",
+        "answer_perception",
+        "expected a JSON list of objects, got dict",
+    ),
+    (six(ap="[3]"), "bad_schema", "answer_perception", "[0]: expected an object, got 3"),
+    (
+        six(ap='[{"bbox_2d": [1, 2, 3, 4]}]'),
+        "bad_schema",
+        "answer_perception",
+        "[0]: expected keys 'bbox_2d' and 'label', got ['bbox_2d']",
+    ),
+    (
+        six(aq='[{"bbox_2d": [1, 2, 3, 4], "action": 3}]'),
+        "bad_schema",
+        "answer_prediction",
+        "[0].action: expected a string, got 3",
+    ),
+    # an empty plan is no plan, even without a required waypoint count
+    (six(al="[]"), "bad_schema", "answer_planning", "expected a non-empty list of [x, y] waypoints, got []"),
+    # a long non-list: the detail cut at 120 characters
+    (
+        six(al=json.dumps({"x": "a" * 200})),
+        "bad_schema",
+        "answer_planning",
+        "expected a non-empty list of [x, y] waypoints, got {'x': '" + "a" * 62,
+    ),
+    # four numbers per waypoint
+    (
+        six(al="[[0, 1, 2, 3]]"),
+        "bad_schema",
+        "answer_planning",
+        "[0]: expected [x, y] or [x, y, heading], got [0, 1, 2, 3]",
+    ),
+    # the absurd-waypoint detail shows x, y (not the heading)
+    (
+        six(al="[[20000, 1, 0.5]]"),
+        "absurd_value",
+        "answer_planning",
+        "[0]: |coordinate| above 10000 m: [20000.0, 1.0]",
+    ),
+    (six(al="[[0, 1], [0, 2, 0.1]]"), "bad_schema", "answer_planning", "waypoints mix [x, y] and [x, y, heading]"),
+]
+
+
+@pytest.mark.parametrize(("text", "reason", "tag", "detail"), DETAIL_CASES)
+def test_failure_details(text, reason, tag, detail):
+    f = parse(text)
+    assert (f.reason, f.tag, f.detail) == (reason, tag, detail)
+
+
+# The absurd-value bounds are strict: |coordinate| = 1e6 px (boxes) and 1e4 m (waypoints, x and y) still parse.
+BOUND_CASES = [
+    (six(ap='[{"bbox_2d": [-1000000, 0, 1000000, 1], "label": "car"}]'), True),
+    (six(ap='[{"bbox_2d": [0, 0, 1000000.5, 1], "label": "car"}]'), False),
+    (six(al="[[10000, 1]]"), True),
+    (six(al="[[-10000.01, 1]]"), False),
+    (six(al="[[0, -10000]]"), True),
+    (six(al="[[0, 10000.01]]"), False),
+]
+
+
+@pytest.mark.parametrize(("text", "ok"), BOUND_CASES)
+def test_absurd_value_bounds(text, ok):
+    result = parse(text)
+    assert result.ok is ok and (ok or result.reason == "absurd_value")
+
+
 def test_failure_keeps_the_sections_that_parsed():
     f = parse(six(al="[[0, 1]"))
     assert f.reason == "bad_json"
@@ -128,6 +277,39 @@ def test_conversational_forms_equal_plain():
     assert parse([{"role": "assistant", "content": text}]) == plain
     assert parse([{"role": "assistant", "content": [{"type": "text", "text": text}]}]) == plain
     assert completion_text([{"role": "user", "content": "q"}, {"role": "assistant", "content": "a"}]) == "a"
+
+
+def test_completion_text_picks_the_last_assistant_message():
+    # a single message dict is a conversation of one
+    assert parse({"role": "assistant", "content": six()}) == parse(six())
+    # the last *assistant* message, even when a user message follows it
+    assert completion_text([{"role": "assistant", "content": "a"}, {"role": "user", "content": "q"}]) == "a"
+    # a message without a role is the assistant's
+    assert completion_text([{"content": "a"}, {"role": "user", "content": "q"}]) == "a"
+    # no assistant message at all: the last message
+    assert completion_text([{"role": "user", "content": "q"}, {"role": "system", "content": "s"}]) == "s"
+
+
+def test_completion_text_parts():
+    # the text parts of a message's content, joined with nothing between them
+    content = [{"type": "text", "text": "<think_perception>"}, {"type": "text", "text": "x"}]
+    assert completion_text([{"role": "assistant", "content": content}]) == "<think_perception>x"
+    # a part without a type is text; parts of another type (even with a text field) and non-dicts are skipped
+    content = [{"text": "a"}, {"type": "image", "text": "caption"}, "b", {"type": "text", "text": "c"}]
+    assert completion_text([{"role": "assistant", "content": content}]) == "ac"
+
+
+def test_not_text_and_too_long_details():
+    # the detail names the type that is not text, and the length against the limit
+    assert parse(3).detail == "expected a string or chat messages, got int"
+    assert parse("x" * (MAX_CHARS + 1)).detail == f"{MAX_CHARS + 1} characters, the limit is {MAX_CHARS}"
+
+
+def test_max_chars_is_inclusive():
+    # a completion of exactly MAX_CHARS characters is parsed; one more is too long
+    text = six()
+    assert parse(text + " " * (MAX_CHARS - len(text))).ok
+    assert parse(text + " " * (MAX_CHARS + 1 - len(text))).reason == "too_long"
 
 
 def test_values():
@@ -261,6 +443,12 @@ def test_target_text_fast_empties_every_think_section(tmp_path):
     got = target_text(_navsim_sample(tmp_path), "fast")
     for tag in ("think_perception", "think_prediction", "think_planning"):
         assert f"<{tag}></{tag}>" in got
+
+
+def test_points_text_decimals():
+    # nd reaches every coordinate; no -0.0 at any precision
+    assert points_text([(1.23456, -0.0004)], nd=3) == "[[1.235, 0.0]]"
+    assert points_text([(1.23456, -0.004)]) == "[[1.23, 0.0]]"
 
 
 def test_target_text_nuscenes_points(tmp_path):
