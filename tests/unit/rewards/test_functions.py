@@ -272,3 +272,195 @@ def test_iou_threshold_boundary(height, perception):
     objs = [car, KEY_OBJECTS[1]]
     text = answer([{"bbox_2d": o["bbox_2d"], "label": o["label"]} for o in objs])
     assert PerceptionReward()([text], **columns(1)) == pytest.approx([perception])
+
+
+# ---- reprs, names and the build defaults (what TRL logs and the run records show) ----------------------------------
+
+
+def test_reprs_and_names():
+    # the repr names the reward and its parameters; a PDMS reward shows how many cases it holds, not the cases
+    assert repr(FormatReward()) == "FormatReward()"
+    assert repr(PdmsReward()) == "PdmsReward(cases=None, version='v1', human_penalty_filter=False)"
+    assert repr(PdmsReward({"a": {}, "b": {}}, version="v2", human_penalty_filter=True)) == (
+        "PdmsReward(cases=<2 cases>, version='v2', human_penalty_filter=True)"
+    )
+    assert TotalReward([FormatReward()], [1.0]).__name__ == "total"
+
+
+def test_total_reward_needs_a_weight_per_reward():
+    with pytest.raises(ValueError, match="^1 rewards but 2 weights$"):
+        TotalReward([FormatReward()], [1.0, 2.0])
+
+
+def test_build_rewards_defaults():
+    # the gate reaches every gated reward (True, not just truthy); PDMS scores in-process unless asked otherwise
+    funcs, _ = build_rewards(_cfg(), pdms_cases={"c1": {"token": "c1"}})
+    assert [f.format_gate for f in funcs[1:]] == [True, True, True, True]
+    assert funcs[-1].processes == 1
+
+
+def test_build_rewards_passes_every_pdms_param():
+    # cases, scorer, version and the gate (off here, against the constructors' default) reach the PDMS reward
+    cases = {"c1": {"token": "c1"}}
+    funcs, _ = build_rewards(_cfg(format_gate=False, pdms_version="v2"), pdms_cases=cases, pdms_scorer=lateral_scorer)
+    assert [f.format_gate for f in funcs[1:]] == [False, False, False, False]
+    pdms = funcs[-1]
+    assert (pdms.cases, pdms.scorer, pdms.version) == (cases, lateral_scorer, "v2")
+
+
+def test_default_rewards_are_gated():
+    # a broken perception section: the default (gated) rewards give every section 0; ungated, the rest still scores
+    broken = answer().replace("}]</answer_perception>", "}</answer_perception>")
+    cols = columns(1)
+    assert [R()([broken], **cols) for R in (PerceptionReward, PredictionReward, PlanningReward)] == [[0.0]] * 3
+    assert PlanningReward(format_gate=False)([broken], **cols) == [1.0]
+    assert PredictionReward(format_gate=False)([broken], **cols) == [1.0]
+
+
+def test_an_unparsable_completion_does_not_end_the_batch():
+    # a 0 for the junk, then the next completion is still scored
+    for name in NAMES:
+        assert REWARDS[name](["junk", PERFECT], **columns(2)) == [0.0, 1.0]
+
+
+def test_format_reward_without_future_column():
+    # no future column: no waypoint count is required
+    assert FormatReward()([answer(planning=[[0.0, 1.0]])]) == [1.0]
+
+
+def test_parameter_bounds():
+    # IoU threshold in (0, 1]: 1.0 allowed, above it not; any l2_max > 0 allowed, 0.5 m included
+    assert PerceptionReward(iou_threshold=1.0).iou_threshold == 1.0
+    with pytest.raises(ValueError, match=r"iou_threshold must be in \(0, 1\], got 1.5"):
+        PredictionReward(iou_threshold=1.5)
+    assert PlanningReward(l2_max=0.5)([answer(planning=[[10.0, y] for _, y in FUTURE])], **columns(1)) == [
+        pytest.approx(2 / (1 + math.exp(0.5)))
+    ]
+
+
+def test_planning_reward_clips_at_l2_max():
+    # a 10 m error scores as 5 m (L2_max): 2 / (1 + e^5)
+    far = answer(planning=[[10.0, y] for _, y in FUTURE])
+    assert PlanningReward()([far], **columns(1)) == [pytest.approx(2 / (1 + math.exp(5.0)))]
+
+
+def test_column_errors_name_the_reward():
+    with pytest.raises(KeyError, match="reward 'prediction' needs the dataset column 'key_objects'"):
+        PredictionReward()([PERFECT], future=[FUTURE])
+    with pytest.raises(KeyError, match="reward 'planning' needs the dataset column 'future'"):
+        PlanningReward()([PERFECT], future=None)
+    with pytest.raises(ValueError, match="reward 'perception': column 'key_objects' has 2 values for 1 completions"):
+        PerceptionReward()([PERFECT], key_objects=[KEY_OBJECTS] * 2, future=[FUTURE])
+
+
+# ---- the default PDMS scorer and the worker entry point ------------------------------------------------------------
+
+
+def test_pdms_reward_default_scorer_is_the_pdm_score():
+    # without a scorer, the reward is metrics.pdms.score with the reward's version and human filter
+    from autodrive_p3.metrics.pdms import score
+    from tests.unit.metrics.pdms_scenes import base_case
+
+    case = base_case(token="c1")
+    text = answer(planning=NAVSIM_FUTURE)
+    cols = {"source": ["navsim"], "metric_ref": ["c1"], "future": [NAVSIM_FUTURE]}
+    poses = answer_to_navsim_poses(NAVSIM_FUTURE)
+    got = PdmsReward({"c1": case}, version="v2", human_penalty_filter=True)([text], **cols)
+    assert got == [score(case, poses, version="v2", human_penalty_filter=True)["score"]]
+    with pytest.raises(ValueError, match="navsim v2 only"):  # the filter reaches the scorer (v1 has none)
+        PdmsReward({"c1": case}, version="v1", human_penalty_filter=True)([text], **cols)
+
+
+def test_pdms_worker_score_in_process():
+    # the pool workers' entry point (mutmut cannot see coverage inside the spawned workers): the context's scorer,
+    # or the PDM score when it is None, on the job's case, with the job's version and filter
+    from autodrive_p3.metrics.pdms import score
+    from autodrive_p3.rewards.functions import _pdms_worker_score
+    from tests.unit.metrics.pdms_scenes import base_case
+
+    poses = answer_to_navsim_poses([[2.0, y] for _, y in NAVSIM_FUTURE])  # 2 m right: NAVSIM y = -2
+    calls = []
+
+    def scorer(case, poses, version, human_penalty_filter):
+        calls.append((case["token"], version, human_penalty_filter))
+        return {"score": 0.25}
+
+    context = {"cases": {"c1": {"token": "c1"}, "c2": {"token": "c2"}}, "scorer": scorer}
+    assert _pdms_worker_score(context, ("c2", poses, "v2", True)) == 0.25
+    assert calls == [("c2", "v2", True)]
+    case = base_case(token="c1")
+    got = _pdms_worker_score({"cases": {"c1": case}, "scorer": None}, ("c1", poses, "v2", False))
+    assert got == score(case, poses, version="v2")["score"]
+
+
+@pytest.mark.parametrize("reward", [PerceptionReward, PredictionReward])
+def test_iou_threshold_reaches_the_score(reward):
+    # the car cut to IoU 0.4: a TP at threshold 0.3 (mean IoU 0.7 over both objects), none at the default 0.5
+    car = dict(KEY_OBJECTS[0], bbox_2d=[10.0, 20.0, 60.0, 44.0])
+    text = answer(
+        [{"bbox_2d": o["bbox_2d"], "label": o["label"]} for o in (car, KEY_OBJECTS[1])],
+        [{"bbox_2d": o["bbox_2d"], "action": o["action"]} for o in (car, KEY_OBJECTS[1])],
+    )
+    at_03, at_05 = reward(iou_threshold=0.3)([text], **columns(1)), reward()([text], **columns(1))
+    assert at_03 == [pytest.approx(0.7)] and at_05 == [pytest.approx(0.5)]
+
+
+def test_pdms_reward_column_errors_and_waypoint_count():
+    reward = PdmsReward({"c1": {"token": "c1"}}, FakeScorer())
+    text = answer(planning=NAVSIM_FUTURE[:7])
+    with pytest.raises(KeyError, match="reward 'pdms' needs the dataset column 'source'"):
+        reward([text], metric_ref=["c1"])
+    with pytest.raises(KeyError, match="reward 'pdms' needs the dataset column 'metric_ref'"):
+        reward([text], source=["navsim"])
+    # 7 waypoints where the future has 8: a format failure, 0, never scored
+    assert reward([text], source=["navsim"], metric_ref=["c1"], future=[NAVSIM_FUTURE]) == [0.0]
+    assert reward.scorer.calls == []
+
+
+def test_pdms_reward_close_stops_the_pool():
+    class Pool:
+        closed = 0
+
+        def close(self):
+            self.closed += 1
+
+    reward, pool = PdmsReward(), Pool()
+    reward._pool = pool
+    reward.close()
+    reward.close()  # a second close is a no-op
+    assert pool.closed == 1 and reward._pool is None
+
+
+def test_pdms_reward_sample_order_gate_and_cases():
+    reward = PdmsReward({"c1": {"token": "c1"}}, FakeScorer())
+    good = answer(planning=NAVSIM_FUTURE)
+    # a nuScenes sample first does not end the batch; no future column: no waypoint count required
+    assert reward([PERFECT, good], source=["nuscenes", "navsim"], metric_ref=["n1", "c1"]) == [None, 1.0]
+    # gated by default: a broken perception section zeroes a NAVSIM answer whose plan parsed
+    broken = good.replace("}]</answer_perception>", "}</answer_perception>")
+    assert reward([broken], source=["navsim"], metric_ref=["c1"]) == [0.0]
+    # no cases at all: the error names the metric_ref
+    with pytest.raises(KeyError, match="no metric case for metric_ref 'c1'"):
+        PdmsReward()([good], source=["navsim"], metric_ref=["c1"])
+
+
+@pytest.mark.parametrize(("processes", "n_jobs", "pooled"), [(2, 2, True), (2, 1, False), (1, 2, False)])
+def test_pdms_reward_uses_the_pool_for_two_jobs_or_more(monkeypatch, processes, n_jobs, pooled):
+    # the pool only when processes > 1 and at least two trajectories to score (one is cheaper in-process)
+    import autodrive_p3.rewards.functions as functions
+
+    used = []
+
+    class Pool:
+        def __init__(self, processes, cases, scorer):
+            self.context = {"cases": cases, "scorer": scorer}
+
+        def map(self, fn, jobs):
+            used.append(len(jobs))
+            return [fn(self.context, job) for job in jobs]
+
+    monkeypatch.setattr(functions, "PdmsPool", Pool)
+    reward = PdmsReward({"c1": {"token": "c1"}}, lateral_scorer, processes=processes)
+    texts = [answer(planning=NAVSIM_FUTURE)] * n_jobs
+    assert reward(texts, source=["navsim"] * n_jobs, metric_ref=["c1"] * n_jobs) == [1.0] * n_jobs
+    assert used == ([n_jobs] if pooled else [])
