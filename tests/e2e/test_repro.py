@@ -18,8 +18,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-# The first test also runs the module's `dvc repro` (every stage, ~5 min on 2 idle cores): above pytest's 600 s
-# default on a loaded machine, so a hang guard of its own
+# The first test also runs the module's `dvc repro` (every stage; measured 533-879 s at a load average of ~5 on 2
+# cores): past pytest's 600 s default on a loaded machine, so a hang guard of its own
 pytestmark = pytest.mark.timeout(1800)
 
 
