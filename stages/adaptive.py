@@ -26,15 +26,13 @@ Run:    python -m stages.adaptive    (dvc repro adaptive)
 from __future__ import annotations
 
 import csv
-import json
-import shutil
 import time
 from pathlib import Path
 
 from datasets import Dataset
 
 from autodrive_p3.answer import thinks
-from autodrive_p3.atomic import atomic_path, write_text
+from autodrive_p3.atomic import atomic_path
 from autodrive_p3.config import Params, load_params, to_dict
 from autodrive_p3.data.sources import read_split
 from autodrive_p3.policy.model import load_policy
@@ -48,7 +46,7 @@ from autodrive_p3.training.grpo import (
     grpo_args,
     grpo_rows,
 )
-from autodrive_p3.training.publish import publish_model
+from autodrive_p3.training.publish import publish_model, publish_skip
 from autodrive_p3.training.resume import fingerprint, log_history, resume_point, train_or_restore
 from autodrive_p3.training.settings import checked_args
 from autodrive_p3.training.sft import TrackerCallback, build_trainer, sft_args
@@ -91,8 +89,7 @@ def main(params: Params) -> dict[str, float]:
     start, out, ckpt = models / "sft", models / "adaptive", models / "adaptive-checkpoints"
     report = Path(common.reports_dir) / "adaptive"
     if not cfg.train:
-        ckpt.mkdir(parents=True, exist_ok=True)  # a declared DVC output: it must exist (empty on a fresh clone)
-        return skip(out, report)
+        return skip(out, ckpt, report)
     # Everything is checked before a checkpoint is deleted or a model loaded: the prompts and both trainers.
     prompts = [
         s for src in cfg.sources for s in read_split(common.data_dir, src, "train", MODE, cfg.max_train_samples)
@@ -194,22 +191,13 @@ def main(params: Params) -> dict[str, float]:
     return metrics
 
 
-def skip(out: Path, report: Path) -> dict[str, float]:
-    """``adaptive.train: false``: the folder holds only ``skipped.json`` (the DVC output exists, no model does:
-    evaluate refuses it by name) and the metrics say ``skipped``. The checkpoints are left as they are."""
-    reason = "adaptive.train is false: the adaptive model was not trained"
-    tmp = out.with_name(f".{out.name}.tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    (tmp / "skipped.json").write_text(json.dumps({"schema": "p3-adaptive-skipped/1", "reason": reason}) + "\n")
-    shutil.rmtree(out, ignore_errors=True)
-    tmp.rename(out)
-    report.mkdir(parents=True, exist_ok=True)
-    write_text(report / "curve.csv", "phase,step\n")
-    metrics = {"skipped": 1.0}
-    write_metrics(report / "metrics.json", metrics)
-    print(reason, flush=True)
-    return metrics
+def skip(out: Path, ckpt: Path, report: Path) -> dict[str, float]:
+    """``adaptive.train: false``: a skip record (``training.publish.publish_skip``)."""
+    record = {
+        "schema": "p3-adaptive-skipped/1",
+        "reason": "adaptive.train is false: the adaptive model was not trained",
+    }
+    return publish_skip(out, ckpt, report, record, "phase,step")
 
 
 if __name__ == "__main__":

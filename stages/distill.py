@@ -27,12 +27,11 @@ from __future__ import annotations
 
 import csv
 import json
-import shutil
 import sys
 import time
 from pathlib import Path
 
-from autodrive_p3.atomic import atomic_path, write_text
+from autodrive_p3.atomic import atomic_path
 from autodrive_p3.config import GenerationConfig, Params, load_params, to_dict
 from autodrive_p3.data.sources import read_split
 from autodrive_p3.policy.budget import resolve_budget
@@ -49,7 +48,7 @@ from autodrive_p3.training.distill import (
     repeat,
     rows_of,
 )
-from autodrive_p3.training.publish import publish_model
+from autodrive_p3.training.publish import publish_model, publish_skip
 from autodrive_p3.training.resume import fingerprint, log_history, resume_point, train_or_restore
 from autodrive_p3.training.settings import checked_args
 from autodrive_p3.training.sft import TrackerCallback, build_trainer, sft_args
@@ -98,8 +97,7 @@ def main(params: Params, mode: str) -> dict[str, float]:
     report = Path(common.reports_dir) / "distill" / mode
     key = f"distill@{mode}"
     if mode not in cfg.modes:
-        ckpt.mkdir(parents=True, exist_ok=True)  # a declared DVC output: it must exist (empty on a fresh clone)
-        return skip(out, report, mode, cfg.modes)
+        return skip(out, ckpt, report, mode, cfg.modes)
     # Everything is checked before a checkpoint is deleted or a model loaded: the modes, the prompts, the settings.
     teacher_mode = distill_mode(teacher, mode, key)
     v = params.grpo.resolve(variant)
@@ -184,22 +182,11 @@ def main(params: Params, mode: str) -> dict[str, float]:
     return metrics
 
 
-def skip(out: Path, report: Path, mode: str, modes) -> dict[str, float]:
-    """A mode not in ``distill.modes``: its folder holds only ``skipped.json`` (the DVC output exists, no model
-    does: evaluate refuses it by name) and its metrics say ``skipped``. The checkpoints are left as they are."""
+def skip(out: Path, ckpt: Path, report: Path, mode: str, modes) -> dict[str, float]:
+    """A mode not in ``distill.modes``: a skip record (``training.publish.publish_skip``)."""
     reason = f"distill.modes is {list(modes)}: distill@{mode} was not trained"
-    tmp = out.with_name(f".{out.name}.tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    (tmp / SKIPPED).write_text(json.dumps({"schema": "p3-distill-skipped/1", "mode": mode, "reason": reason}) + "\n")
-    shutil.rmtree(out, ignore_errors=True)
-    tmp.rename(out)
-    report.mkdir(parents=True, exist_ok=True)
-    write_text(report / "curve.csv", "step,loss,learning_rate\n")
-    metrics = {"skipped": 1.0}
-    write_metrics(report / "metrics.json", metrics)
-    print(reason, flush=True)
-    return metrics
+    record = {"schema": "p3-distill-skipped/1", "mode": mode, "reason": reason}
+    return publish_skip(out, ckpt, report, record, "step,loss,learning_rate")
 
 
 def _check_kept(result: FilterResult, threshold: float) -> None:

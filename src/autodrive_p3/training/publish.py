@@ -47,3 +47,29 @@ def publish_model(trainer, processor, out_dir: str | Path, modes: Sequence[str] 
         tmp.rename(out)
     trainer.accelerator.wait_for_everyone()
     return out
+
+
+def publish_skip(out: Path, ckpt: Path, report: Path, record: dict, curve_header: str) -> dict[str, float]:
+    """A training stage switched off by its params: ``out`` holds only ``skipped.json`` (``record``, with its
+    ``reason``; the DVC output exists, no model does: evaluate refuses it by name), the checkpoint folder exists
+    (a declared DVC output; empty on a fresh clone, else left as it is), the curve is its header, the metrics say
+    ``skipped``."""
+    import json
+    import shutil
+
+    from autodrive_p3.atomic import write_text
+    from autodrive_p3.tracking import write_metrics
+
+    ckpt.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    (tmp / "skipped.json").write_text(json.dumps(record) + "\n")
+    shutil.rmtree(out, ignore_errors=True)
+    tmp.rename(out)
+    report.mkdir(parents=True, exist_ok=True)
+    write_text(report / "curve.csv", curve_header + "\n")
+    metrics = {"skipped": 1.0}
+    write_metrics(report / "metrics.json", metrics)
+    print(record["reason"], flush=True)
+    return metrics
