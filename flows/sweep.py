@@ -9,6 +9,11 @@ the workspace and the next point inherits it: the KL points trained with the las
 evaluate run logs the ``grpo`` and ``rewards`` params it evaluated, so MLflow's compare view lines weights and
 KL up against the metrics.
 
+Every point logs into the repository's own MLflow store: ``tracking.uri`` of params.yaml resolved against this
+repository and passed down as ``MLFLOW_TRACKING_URI`` (a relative ``sqlite:///`` uri resolves against the nearest
+``dvc.yaml``, which inside ``--temp`` is the temporary copy: its runs went with the copy). An
+``MLFLOW_TRACKING_URI`` already set (a tracking server) is kept.
+
 The committed params are a point too (the paper's 1:2:2:5 with beta 0.01): with nothing changed DVC would find
 every stage cached and run nothing for it, so that point runs with ``--force --downstream grpo``: GRPO and every
 stage after it rerun into the sweep experiment, the upstream stages (world, data, SFT) come from the DVC cache (run
@@ -23,6 +28,7 @@ Run::
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -86,6 +92,17 @@ def committed_point(root: Path = REPO_ROOT) -> tuple[tuple[float, ...], float]:
     return tuple(float(getattr(params.rewards.weights, c)) for c in COMPONENTS), float(params.grpo.trainer["beta"])
 
 
+def point_env(root: Path = REPO_ROOT, environ: dict[str, str] | None = None) -> dict[str, str]:
+    """The environment of a point's ``dvc exp run``: ``MLFLOW_TRACKING_URI`` pinned to this repository's store."""
+    from autodrive_p3.config import load_params
+    from autodrive_p3.tracking import resolve_uri
+
+    env = dict(os.environ if environ is None else environ)
+    if "MLFLOW_TRACKING_URI" not in env:
+        env["MLFLOW_TRACKING_URI"] = resolve_uri(load_params(root / "params.yaml").tracking.uri, root)
+    return env
+
+
 def _flags(sets: list[str]) -> list[str]:
     return [x for s in sets for x in ("-S", s)]
 
@@ -95,7 +112,9 @@ def run_point(args: list[str], root: Path = REPO_ROOT) -> str:
     logger = get_run_logger()
     cmd = [sys.executable, "-m", "dvc", *args]
     logger.info("running %s", " ".join(cmd))
-    proc = subprocess.run(cmd, cwd=root, capture_output=True, text=True)
+    env = point_env(root)
+    logger.info("MLflow store: %s", env["MLFLOW_TRACKING_URI"])
+    proc = subprocess.run(cmd, cwd=root, capture_output=True, text=True, env=env)
     if proc.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed ({proc.returncode}):\n{proc.stderr[-4000:]}")
     return args[4]
