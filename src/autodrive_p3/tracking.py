@@ -275,9 +275,12 @@ class MlflowTracker:
 
 
 def provenance(root: Path | None = None) -> dict[str, str]:
-    """The git commit (with a ``-dirty`` suffix for uncommitted changes) and the sha256 of dvc.lock."""
+    """The git commit (with a ``-dirty`` suffix for uncommitted changes), the sha256 of dvc.lock and, inside
+    ``dvc exp run``, the DVC experiment's name (``p3.dvc_experiment``: a sweep point's runs share it)."""
     root = root or project_root()
     tags = {"git_commit": "unknown", "dvc_lock_sha256": "none"}
+    if os.environ.get("DVC_EXP_NAME"):
+        tags["p3.dvc_experiment"] = os.environ["DVC_EXP_NAME"]
     try:
         commit = subprocess.run(
             ["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import json
 import logging
 from pathlib import Path
+
+import pytest
 
 import flows.sweep as sweep
 
@@ -38,3 +41,57 @@ def test_run_point_passes_the_store_to_dvc(monkeypatch):
     assert sweep.run_point.fn(point, ROOT) == "grpo-w1-1-1-7"
     assert seen["cmd"][2:6] == ["dvc", "exp", "run", "--temp"]
     assert seen["env"]["MLFLOW_TRACKING_URI"] == f"sqlite:///{ROOT / 'mlruns' / 'mlflow.db'}"
+
+
+def _log(client, exp_id, name, params, metrics, tags=None, kl=()):
+    run = client.create_run(exp_id, run_name=name, tags=tags or {})
+    for k, v in params.items():
+        client.log_param(run.info.run_id, k, v)
+    for k, v in metrics.items():
+        client.log_metric(run.info.run_id, k, v)
+    for step, v in enumerate(kl):
+        client.log_metric(run.info.run_id, "kl", v, step=step)
+    client.set_terminated(run.info.run_id)
+    return run.info.run_id
+
+
+def test_summary_rows_come_from_the_runs(tmp_path, monkeypatch):
+    import mlflow
+
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    client = mlflow.MlflowClient(uri)
+    exp_id = client.create_experiment("sweep", artifact_location=(tmp_path / "art").as_uri())
+    weights = {f"rewards.weights.{c}": str(x) for c, x in zip(sweep.COMPONENTS, (1.0, 1.0, 1.0, 7.0), strict=True)}
+    w1117 = {**weights, "grpo.trainer.beta": "0.01"}
+    beta0 = {**w1117, "rewards.weights.perception": "2.0", "rewards.weights.prediction": "2.0"}
+    beta0.update({"rewards.weights.planning": "5.0", "grpo.trainer.beta": "0.0"})
+    tag = {"p3.dvc_experiment": "grpo-w1-1-1-7"}
+    _log(client, exp_id, "grpo-p3", w1117, {"final/after/planning": 0.9}, tag, kl=[0.001, 0.02, 0.005])
+    _log(client, exp_id, "grpo-p3", w1117, {"final/after/planning": 0.3}, tag, kl=[0.5])  # a later rerun wins
+    _log(client, exp_id, "evaluate", w1117, {"grpo/p3/nuscenes/stp3/l2_avg": 1.5, "sft/nuscenes/stp3/l2_avg": 9}, tag)
+    # a run made before the experiment tag: named from its logged weights and beta; its evaluate did not run
+    _log(client, exp_id, "grpo-p3", beta0, {"final/before/format": 0.5, "final/after/format": 0.75}, kl=[0.2])
+    _log(client, exp_id, "register", beta0, {})  # other stages' runs are not rows
+
+    rows = sweep.point_rows(uri, "sweep")
+    assert [r["point"] for r in rows] == ["grpo-w1-1-1-7", "w1-2-2-5-beta0"]
+    w, b = rows
+    assert w["weights"] == [1.0, 1.0, 1.0, 7.0] and w["beta"] == 0.01
+    assert w["peak_kl"] == 0.5 and w["held_out/planning"] == [None, 0.3]
+    assert w["nuscenes/stp3/l2_avg"] == 1.5  # grpo/p3's, not sft's
+    assert b["held_out/format"] == [0.5, 0.75] and b["peak_kl"] == 0.2 and b["evaluate_run"] is None
+    table = sweep.summary_markdown(rows, uri, "sweep")
+    assert "| grpo-w1-1-1-7 | 1:1:1:7 | 0.01 | 0.5 | not run -> not run |" in table
+    assert "| w1-2-2-5-beta0 | 1:2:2:5 | 0 | 0.2 | 0.5 -> 0.75 |" in table
+    assert table.rstrip().endswith("not run |")  # its test metrics: no evaluate run
+
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
+    (tmp_path / "repo").mkdir()
+    written = sweep.summarize("sweep", root=tmp_path / "repo")
+    assert written.read_text() == table
+    assert [p["point"] for p in json.loads((written.parent / "summary.json").read_text())["points"]] == [
+        "grpo-w1-1-1-7",
+        "w1-2-2-5-beta0",
+    ]
+    with pytest.raises(SystemExit, match="no MLflow experiment 'absent'"):
+        sweep.point_rows(uri, "absent")

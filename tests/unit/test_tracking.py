@@ -54,10 +54,15 @@ def test_env_uri_wins_and_relative_sqlite_is_rooted(tmp_path, monkeypatch):
     assert resolve_uri("sqlite:///mlruns/x.db", root=tmp_path) == "http://127.0.0.1:5000"
 
 
-def test_provenance_reads_dvc_lock(tmp_path):
+def test_provenance_reads_dvc_lock(tmp_path, monkeypatch):
+    monkeypatch.delenv("DVC_EXP_NAME", raising=False)
     (tmp_path / "dvc.lock").write_text("schema: '2.0'\n")
     tags = provenance(tmp_path)
     assert len(tags["dvc_lock_sha256"]) == 64
+    assert "p3.dvc_experiment" not in tags
+    # inside `dvc exp run` (DVC sets DVC_EXP_NAME): every run of the point carries the experiment's name
+    monkeypatch.setenv("DVC_EXP_NAME", "grpo-beta0")
+    assert provenance(tmp_path)["p3.dvc_experiment"] == "grpo-beta0"
 
 
 def test_null_tracker_keeps_what_it_was_given():
