@@ -95,3 +95,21 @@ def test_summary_rows_come_from_the_runs(tmp_path, monkeypatch):
     ]
     with pytest.raises(SystemExit, match="no MLflow experiment 'absent'"):
         sweep.point_rows(uri, "absent")
+
+
+def test_flows_allow_a_slow_ephemeral_prefect_server():
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import flows.sweep\n"
+        "from prefect.settings import PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS as s\n"
+        "print(s.value())"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS"}
+    for value, expected in ((None, "120"), ("7", "7")):  # Prefect's own default is 20 s; a user's value is kept
+        if value:
+            env["PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS"] = value
+        out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True)
+        assert out.stdout.strip() == expected, out.stderr[-2000:]
