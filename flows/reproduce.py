@@ -30,7 +30,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import yaml
 from prefect import flow, get_run_logger, task
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -47,6 +46,7 @@ def experiment_args(profile: Path, seed: int, variant: str, experiment: str = EX
     (['exp', 'run', '-n'], ['-S', 'grpo.variant=no_kl', '-S', 'evaluate.models=[grpo/no_kl]'])
 
     """
+    from autodrive_p3.config import read_yaml
     from autodrive_p3.profiles import load_profile, overrides
 
     sets = overrides(load_profile(profile, REPO_ROOT / "params.yaml"))
@@ -57,7 +57,7 @@ def experiment_args(profile: Path, seed: int, variant: str, experiment: str = EX
         f"grpo.variant={variant}",
         "evaluate.models=[" + ",".join(models) + "]",
     ]
-    declared = (yaml.safe_load((REPO_ROOT / "params.yaml").read_text()).get("ablations") or {}).get("run") or []
+    declared = (read_yaml((REPO_ROOT / "params.yaml").read_text()).get("ablations") or {}).get("run") or []
     if variant in declared:
         # The root grpo stage trains the variant here, so ablations/dvc.yaml must not declare the same output
         # (DVC refuses overlapping outputs): its foreach list leaves the variant out for this point.
@@ -99,7 +99,9 @@ def _run(cmd: list[str], root: Path, check: bool = True) -> subprocess.Completed
 
 
 def _params(root: Path) -> dict:
-    return yaml.safe_load((root / "params.yaml").read_text())
+    from autodrive_p3.config import read_yaml
+
+    return read_yaml((root / "params.yaml").read_text())
 
 
 @task(retries=1, retry_delay_seconds=10, task_run_name="repro-s{seed}-{variant}")

@@ -764,11 +764,27 @@ class Params:
 # --------------------------------------------------------------------------------------------------------------------
 
 
+def read_yaml(text: str) -> Any:
+    """Parse params-file text as DVC does: YAML 1.2 (ruamel.yaml, safe), not PyYAML's YAML 1.1.
+
+    The two differ where it matters: ``dvc exp run -S`` rewrites params.yaml with ruamel, which writes the string
+    ``"no"`` unquoted (in YAML 1.2 ``no`` is a string), and YAML 1.1 then reads ``eval_strategy: no`` as False
+    (``grpo.trainer.save_strategy: False is not a valid IntervalStrategy``: every ``-S`` point of the default
+    failed). Raises :class:`yaml.YAMLError` (the message of ruamel's error) on invalid YAML.
+    """
+    from ruamel.yaml import YAML, YAMLError
+
+    try:
+        return YAML(typ="safe", pure=True).load(text)
+    except YAMLError as e:
+        raise yaml.YAMLError(str(e)) from None
+
+
 def load_params(path: str | Path = PARAMS_FILE) -> Params:
     """Read and validate a whole params file."""
     path = Path(path)
     try:
-        raw = yaml.safe_load(path.read_text())
+        raw = read_yaml(path.read_text())
     except FileNotFoundError as e:
         raise ConfigError(f"{path}: file not found") from e
     except yaml.YAMLError as e:

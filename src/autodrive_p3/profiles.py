@@ -20,9 +20,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-import yaml
-
-from autodrive_p3.config import PARAMS_FILE, ConfigError, Params, flatten, from_dict
+from autodrive_p3.config import PARAMS_FILE, ConfigError, Params, flatten, from_dict, read_yaml
 
 
 def overrides(profile: dict[str, Any]) -> list[str]:
@@ -54,8 +52,8 @@ def merge(base: dict[str, Any], profile: dict[str, Any], where: str = "") -> dic
 def load_profile(path: str | Path, params_path: str | Path = PARAMS_FILE) -> dict[str, Any]:
     """Read a profile and check that params.yaml with it applied is still a valid :class:`Params`."""
     path = Path(path)
-    profile = yaml.safe_load(path.read_text()) or {}
-    base = yaml.safe_load(Path(params_path).read_text())
+    profile = read_yaml(path.read_text()) or {}
+    base = read_yaml(Path(params_path).read_text())
     try:
         from_dict(Params, merge(base, profile), "")
     except ConfigError as e:

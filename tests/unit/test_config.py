@@ -10,6 +10,8 @@ import yaml
 
 from autodrive_p3.config import CommonConfig, ConfigError, Params, from_dict, load_params
 
+ROOT = Path(__file__).resolve().parents[2]
+
 
 def _write(tmp_path: Path, data) -> Path:
     p = tmp_path / "params.yaml"
@@ -65,6 +67,22 @@ def test_missing_and_malformed_files(tmp_path):
     bad.write_text("common: [unclosed\n")
     with pytest.raises(ConfigError, match="not valid YAML"):
         load_params(bad)
+
+
+def test_params_rewritten_by_dvc_exp_run_set_still_load(tmp_path):
+    """`dvc exp run -S` rewrites params.yaml with DVC's own YAML writer (ruamel, YAML 1.2): it drops the quotes of
+    `eval_strategy: "no"` and writes `1e-05` for a small float; both must read back as DVC reads them."""
+    from dvc.utils.serialize import modify_yaml
+
+    path = tmp_path / "params.yaml"
+    path.write_text(ROOT.joinpath("params.yaml").read_text())
+    with modify_yaml(path) as d:  # what `dvc exp run -S grpo.trainer.learning_rate=1e-05` does to the file
+        d["grpo"]["trainer"]["learning_rate"] = 1e-05
+    text = path.read_text()
+    assert "eval_strategy: no " in text and "learning_rate: 1e-05" in text
+    assert yaml.safe_load(text)["grpo"]["trainer"]["eval_strategy"] is False  # YAML 1.1 would misread it
+    params = load_params(path)
+    assert params.grpo.trainer["eval_strategy"] == "no" and params.grpo.trainer["learning_rate"] == 1e-05
 
 
 def test_float_accepts_yaml_scientific_strings():
