@@ -23,9 +23,8 @@ import time
 from pathlib import Path
 
 import torch
-import yaml
 
-from autodrive_p3.config import Params, from_dict, load_params
+from autodrive_p3.config import Params, from_dict, load_params, read_yaml
 from autodrive_p3.data.sources import read_split
 
 
@@ -34,7 +33,7 @@ def with_profile(params_path: Path, profile: Path | None) -> Params:
         return load_params(params_path)
     from autodrive_p3.profiles import load_profile, merge
 
-    base = yaml.safe_load(params_path.read_text())
+    base = read_yaml(params_path.read_text())
     return from_dict(Params, merge(base, load_profile(profile, params_path)), str(profile))
 
 

@@ -17,9 +17,7 @@ import sys
 import time
 from pathlib import Path
 
-import yaml
-
-from autodrive_p3.config import Params, from_dict, load_params, to_dict
+from autodrive_p3.config import Params, from_dict, load_params, read_yaml, to_dict
 
 
 def override(params: Params, items: list[str]) -> Params:
@@ -30,7 +28,7 @@ def override(params: Params, items: list[str]) -> Params:
         node = d
         for p in path:
             node = node[p]
-        node[last] = yaml.safe_load(value)
+        node[last] = read_yaml(value)  # as `dvc exp run -S` parses a value (YAML 1.2)
     return from_dict(Params, d, "override")
 
 
