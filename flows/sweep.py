@@ -25,6 +25,7 @@ Run::
     python -m flows.sweep                                  # the paper's weights 1:2:2:5, 1:1:1:7 + the KL sweep
     python -m flows.sweep --dry-run                        # print the dvc commands only
     python -m flows.sweep --summarize                      # reports/sweep/ from the MLflow runs only
+    python -m flows.sweep --only grpo-w1-2-2-5 grpo-beta0  # some points (names as --dry-run shows)
 
 After the points (or with ``--summarize``) the flow writes ``reports/sweep/summary.md`` and ``summary.json``: one
 row per point (the newest finished ``grpo-p3`` and ``evaluate`` runs tagged with its DVC experiment name), its
@@ -227,10 +228,24 @@ def summarize(experiment: str = "autodrive-p3-grpo-sweep", root: Path = REPO_ROO
     return out / "summary.md"
 
 
+def select_points(points: list[list[str]], only: list[str] | None) -> list[list[str]]:
+    """The points named in ``only`` (all when empty), in the sweep's order; an unknown name is refused."""
+    if not only:
+        return points
+    unknown = sorted(set(only) - {p[4] for p in points})
+    if unknown:
+        raise SystemExit(f"--only: unknown point(s) {unknown}; the points are {[p[4] for p in points]}")
+    return [p for p in points if p[4] in only]
+
+
 @flow(name="autodrive-p3-grpo-sweep", log_prints=True)
-def sweep(dry_run: bool = False, experiment: str = "autodrive-p3-grpo-sweep") -> list[str]:
-    """Run every sweep point one after another (one GPU job at a time), then summarize; returns the point names."""
-    points = sweep_points(experiment=experiment, committed=committed_point())
+def sweep(
+    dry_run: bool = False, experiment: str = "autodrive-p3-grpo-sweep", only: list[str] | None = None
+) -> list[str]:
+    """Run the sweep points one after another (one GPU job at a time), then summarize; returns the point names.
+
+    ``only``: the names of the points to run (e.g. ``grpo-w1-2-2-5 grpo-beta0``), in the sweep's order."""
+    points = select_points(sweep_points(experiment=experiment, committed=committed_point()), only)
     if dry_run:
         for p in points:
             print("dvc", " ".join(p))
@@ -240,8 +255,19 @@ def sweep(dry_run: bool = False, experiment: str = "autodrive-p3-grpo-sweep") ->
     return names
 
 
-if __name__ == "__main__":
-    if "--summarize" in sys.argv[1:]:
+def main(argv: list[str] | None = None) -> None:
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m flows.sweep", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--dry-run", action="store_true", help="print the dvc commands only")
+    ap.add_argument("--summarize", action="store_true", help="write reports/sweep/ from the MLflow runs only")
+    ap.add_argument("--only", nargs="+", metavar="POINT", help="run these points only (names as --dry-run shows)")
+    args = ap.parse_args(argv)
+    if args.summarize:
         print(f"wrote {summarize()}")
     else:
-        sweep(dry_run="--dry-run" in sys.argv[1:])
+        sweep(dry_run=args.dry_run, only=args.only)
+
+
+if __name__ == "__main__":
+    main()

@@ -113,3 +113,12 @@ def test_flows_allow_a_slow_ephemeral_prefect_server():
             env["PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS"] = value
         out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True)
         assert out.stdout.strip() == expected, out.stderr[-2000:]
+
+
+def test_only_runs_the_named_points_and_names_an_unknown_one():
+    points = sweep.sweep_points(committed=((1, 2, 2, 5), 0.01))
+    picked = sweep.select_points(points, ["grpo-beta0", "grpo-w1-1-1-7"])
+    assert [p[4] for p in picked] == ["grpo-w1-1-1-7", "grpo-beta0"]  # the sweep's order
+    assert sweep.select_points(points, None) == points
+    with pytest.raises(SystemExit, match=r"unknown point\(s\) \['grpo-beta9'\]"):
+        sweep.select_points(points, ["grpo-beta9"])
