@@ -109,7 +109,7 @@ def point_env(root: Path = REPO_ROOT, environ: dict[str, str] | None = None) -> 
 
     env = dict(os.environ if environ is None else environ)
     if "MLFLOW_TRACKING_URI" not in env:
-        env["MLFLOW_TRACKING_URI"] = resolve_uri(load_params(root / "params.yaml").tracking.uri, root)
+        env["MLFLOW_TRACKING_URI"] = resolve_uri(load_params(root / "params.yaml").tracking.uri, root, env)
     return env
 
 

@@ -32,6 +32,7 @@ import socket
 import subprocess
 import sys
 import threading
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -75,9 +76,10 @@ class NullTracker:
         pass
 
 
-def resolve_uri(uri: str, root: Path | None = None) -> str:
-    """The environment wins; a relative ``sqlite:///`` path is taken relative to ``root`` (:func:`project_root`)."""
-    uri = os.environ.get("MLFLOW_TRACKING_URI", uri)
+def resolve_uri(uri: str, root: Path | None = None, environ: Mapping[str, str] | None = None) -> str:
+    """The environment (``environ``, default ``os.environ``) wins; a relative ``sqlite:///`` path is taken relative
+    to ``root`` (:func:`project_root`)."""
+    uri = (os.environ if environ is None else environ).get("MLFLOW_TRACKING_URI", uri)
     prefix = "sqlite:///"
     if uri.startswith(prefix) and not uri[len(prefix) :].startswith("/"):
         db = ((root or project_root()) / uri[len(prefix) :]).resolve()

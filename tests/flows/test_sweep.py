@@ -13,7 +13,9 @@ import flows.sweep as sweep
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def test_point_env_pins_the_repository_store():
+def test_point_env_pins_the_repository_store(monkeypatch):
+    # this process's own MLFLOW_TRACKING_URI (mlflow.set_tracking_uri sets it) is not the point's environment
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", "sqlite:////elsewhere/mlflow.db")
     # params.yaml's relative sqlite uri, resolved against this repository (inside `--temp` the nearest dvc.yaml is
     # the temporary copy's, whose store is deleted with it)
     env = sweep.point_env(ROOT, environ={"PATH": "/bin"})
