@@ -8,8 +8,8 @@ params.yaml, with a throwaway MLflow store. A second `dvc repro` must then have 
 from __future__ import annotations
 
 import json
-import re
 import os
+import re
 import shutil
 import subprocess
 import sys
