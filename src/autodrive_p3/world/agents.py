@@ -215,32 +215,32 @@ def plan_accel(
     # are not already in its way (this is what keeps two yielding vehicles from blocking each other forever).
     committed = any(2.0 < front - s_line < 30.0 for s_line, _ in actor.stop_lines)
     my_half_w = actor.width / 2 + 0.35
-    here = actor.path.pose(actor.s)
+    hx, hy, hyaw = actor.path.pose_tuple(actor.s)
     window = (actor.s - 10.0, actor.s + 100.0)
     idx = np.zeros(0, dtype=int)
     if others:
         # Only what is ahead and not far to the side can matter (in the actor's heading frame).
-        dx, dy = world.poses[:, 0] - here[0], world.poses[:, 1] - here[1]
-        c, s_ = math.cos(here[2]), math.sin(here[2])
+        dx, dy = world.poses[:, 0] - hx, world.poses[:, 1] - hy
+        c, s_ = math.cos(hyaw), math.sin(hyaw)
         fwd, side = c * dx + s_ * dy, -s_ * dx + c * dy
         near = (fwd > -2.0) & (fwd < 85.0) & (np.abs(side) < 8.0 + 0.5 * np.maximum(fwd, 0.0))
         near[me] = False
         idx = np.flatnonzero(near)
     if len(idx):
-        # Where the actors are and will be along my path: one projection (each point's own, batched).
-        n, m = len(idx), len(PREDICT_S)
-        pts = np.concatenate([world.poses[idx, :2], world.future[idx].reshape(-1, 2)])
-        s_all, d_all = actor.path.project(pts, window=window)
-        # Stage 1: current positions only; keep what is in the corridor or could reach it within 3 s.
-        s_now, d_now = s_all[:n], d_all[:n]
+        # Stage 1: current positions only; keep what is in the corridor or could reach it within 3 s. Projecting
+        # each point is independent of the others in the batch, so the predicted positions are projected only
+        # for what is kept (a third of the near actors).
+        m = len(PREDICT_S)
+        s_now, d_now = actor.path.project(world.poses[idx, :2], window=window)
         rel = world.poses[idx, 2] - actor.path.heading(s_now)
         speed = np.hypot(world.vels[idx, 0], world.vels[idx, 1])
         along, across = footprint_extent(world.dims[idx, 0], world.dims[idx, 1], rel)
         reach = speed * np.maximum(np.abs(np.sin(rel)), 0.15) * PREDICT_S[-1]
         keep = np.abs(d_now) < my_half_w + across + reach + 0.3
         idx, rel, along, across, speed = idx[keep], rel[keep], along[keep], across[keep], speed[keep]
-        s, d = s_all[n:].reshape(n, m)[keep], d_all[n:].reshape(n, m)[keep]
     if len(idx):
+        s, d = actor.path.project(world.future[idx].reshape(-1, 2), window=window)
+        s, d = s.reshape(-1, m), d.reshape(-1, m)
         # Stage 2: the predicted positions of those.
         n = len(idx)
         in_corr = np.abs(d) < (my_half_w + across)[:, None]
@@ -274,7 +274,7 @@ def plan_accel(
         state = light_states.get(light, "green")
         if state == "red" or (state == "yellow" and gap > actor.v**2 / (2 * 3.0)):
             acc = min(acc, idm_accel(actor.v, v0, gap + S0 - 0.5, actor.v))
-    return float(np.clip(acc, -B_MAX, A_MAX))
+    return float(min(max(acc, -B_MAX), A_MAX))  # np.clip's value on a float, without its per-call cost
 
 
 def step_actor(actor: Actor, acc: float, t: float, dt: float) -> None:

@@ -77,11 +77,15 @@ class Polyline:
         return self._seg_yaw[i]
 
     def _pose1(self, s: float) -> np.ndarray:
+        return np.array(self.pose_tuple(s))
+
+    def pose_tuple(self, s: float) -> tuple[float, float, float]:
+        """:meth:`pose` at one arc length ``s`` as Python floats (x, y, yaw)."""
         i = min(max(bisect.bisect_right(self._s_list, s) - 1, 0), len(self._s_list) - 2)
         s0, s1 = self._s_list[i], self._s_list[i + 1]
         (x0, y0), (x1, y1) = self._xy_list[i], self._xy_list[i + 1]
         t = (s - s0) / (s1 - s0)
-        return np.array([x0 + (x1 - x0) * t, y0 + (y1 - y0) * t, math.atan2(y1 - y0, x1 - x0)])
+        return x0 + (x1 - x0) * t, y0 + (y1 - y0) * t, math.atan2(y1 - y0, x1 - x0)
 
     def __post_init__(self) -> None:
         self._s_list = self.s.tolist()
@@ -100,11 +104,14 @@ class Polyline:
         if window is not None:
             lo = min(max(0, bisect.bisect_left(self._s_list, window[0]) - 1), len(self.xy) - 2)
             hi = min(len(self.xy) - 1, max(lo + 1, bisect.bisect_left(self._s_list, window[1]) + 1))
-        a, ab, ln2 = self._segments(lo, hi)
-        ap = pts[:, None, :] - a[None]
-        raw = np.einsum("kmi,mi->km", ap, ab) / ln2[None]
+        ax, ay, abx, aby, ln2 = self._segments(lo, hi)
+        # The x and y components apart (float[K, M] each): the same products and sums as the dot products of
+        # (K, M, 2) arrays (einsum gave 0.0 where a dot product is -0.0; t's sign of zero reaches no output).
+        px, py = pts[:, :1], pts[:, 1:]
+        apx, apy = px - ax, py - ay
+        raw = (apx * abx + apy * aby) / ln2
         first, last = lo == 0, hi == len(self.xy) - 1
-        if len(ab) == 1 and first and last:
+        if len(ln2) == 1 and first and last:
             t = raw  # a single segment extrapolates both ways
         else:
             # Clamp to the segment, but let the first and last segments extrapolate beyond the ends.
@@ -113,25 +120,26 @@ class Polyline:
                 t[:, 0] = np.minimum(raw[:, 0], 1.0)
             if last:
                 t[:, -1] = np.maximum(raw[:, -1], 0.0)
-        closest = a[None] + ab[None] * t[..., None]
-        diff = pts[:, None, :] - closest
-        d2 = np.einsum("kmi,kmi->km", diff, diff)
+        dx, dy = px - (ax + abx * t), py - (ay + aby * t)
+        d2 = dx * dx + dy * dy
         j = d2.argmin(1)
         k = np.arange(len(pts))
         seglen = np.sqrt(ln2[j])
         s = self.s[lo + j] + t[k, j] * seglen
-        cross = ab[j, 0] * ap[k, j, 1] - ab[j, 1] * ap[k, j, 0]
+        cross = abx[j] * apy[k, j] - aby[j] * apx[k, j]
         d = np.sign(cross) * np.sqrt(d2[k, j])
         return s, d
 
-    def _segments(self, lo: int, hi: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Segments ``lo..hi-1``: starts float[M, 2], vectors float[M, 2], squared lengths float[M] (cached: the
+    def _segments(self, lo: int, hi: int) -> tuple[np.ndarray, ...]:
+        """Segments ``lo..hi-1``: start x, start y, vector x, vector y, squared length, float[M] each (cached: the
         actors project onto the same stretch of their path step after step)."""
         seg = self._seg_cache.get((lo, hi))
         if seg is None:
             a = self.xy[lo:hi]
             ab = self.xy[lo + 1 : hi + 1] - a
-            seg = self._seg_cache[(lo, hi)] = (a, ab, (ab**2).sum(1))
+            seg = self._seg_cache[(lo, hi)] = (
+                a[:, 0].copy(), a[:, 1].copy(), ab[:, 0].copy(), ab[:, 1].copy(), (ab**2).sum(1)
+            )
         return seg
 
     def offset(self, d: float) -> Polyline:
