@@ -371,9 +371,11 @@ def _inbound_global(lane, m: RoadMap) -> bool:
 def _drop_overlaps(actors: list[Actor]) -> list[Actor]:
     """Remove agents whose footprint starts overlapping an earlier actor (the ego and the cause come first)."""
     kept: list[Actor] = []
+    placed: list[tuple[np.ndarray, float]] = []  # each kept actor's centre and half diagonal, computed once
     for a in actors:
         p = a.pose()
         r = 0.5 * math.hypot(a.length, a.width)
-        if all(math.hypot(*(p[:2] - k.pose()[:2])) > r + 0.5 * math.hypot(k.length, k.width) + 0.5 for k in kept):
+        if all(math.hypot(*(p[:2] - kp)) > r + kr + 0.5 for kp, kr in placed):
             kept.append(a)
+            placed.append((p[:2], 0.5 * math.hypot(a.length, a.width)))
     return kept
