@@ -259,7 +259,8 @@ def _draw_polys(draw: ImageDraw.ImageDraw, cam: Camera, polys_cam: np.ndarray, c
     keep = front.any(1) & (z < FAR).any(1)
     keep &= ~full | ((u.max(1) >= 0) & (u.min(1) <= cam.width) & (v.max(1) >= 0) & (v.min(1) <= cam.height))
     # Skip slivers smaller than a tenth of a pixel (far away ground quads).
-    area = 0.5 * np.abs((u * np.roll(v, -1, 1) - np.roll(u, -1, 1) * v).sum(1))
+    u_next, v_next = np.concatenate([u[:, 1:], u[:, :1]], 1), np.concatenate([v[:, 1:], v[:, :1]], 1)  # np.roll
+    area = 0.5 * np.abs((u * v_next - u_next * v).sum(1))
     keep &= ~full | (area > 0.1)
     w_lim, h_lim = 4 * cam.width, 4 * cam.height
     # Keep coordinates in a sane range for PIL (points very close to the near plane project far away). Clipped and
@@ -270,12 +271,17 @@ def _draw_polys(draw: ImageDraw.ImageDraw, cam: Camera, polys_cam: np.ndarray, c
         return
     flat = np.stack([np.clip(u[idx], -w_lim, w_lim + cam.width), np.clip(v[idx], -h_lim, h_lim + cam.height)], -1)
     flat = flat.reshape(len(idx), -1).tolist()
-    fills = [tuple(c) for c in colours[idx].tolist()]
+    c = colours[idx].astype(np.int64)
+    keys = (c[:, 0] | (c[:, 1] << 8) | (c[:, 2] << 16)).tolist()  # one int per colour: its ink's key
     full_kept = full[idx].tolist()
     cut = np.flatnonzero(~full[idx])
     partial = dict(zip(cut.tolist(), polys_cam[idx[cut]].tolist(), strict=True))
     kk = (float(k[0, 0]), float(k[0, 2]), float(k[1, 1]), float(k[1, 2]))
     lim = (float(-w_lim), float(w_lim + cam.width), float(-h_lim), float(h_lim + cam.height))
+    # ImageDraw.polygon(pts, fill=colour) is core.draw_polygon(pts, core.draw_ink(colour), 1) (Pillow's own code;
+    # Pillow is pinned in pyproject.toml), called here directly with each colour's ink made once: the same pixels,
+    # without the wrapper's per-polygon colour handling (a fifth of the polygon calls' time).
+    core, inks = draw.draw, {}
     for j in range(len(idx)):
         if full_kept[j]:
             pts = flat[j]
@@ -283,7 +289,11 @@ def _draw_polys(draw: ImageDraw.ImageDraw, cam: Camera, polys_cam: np.ndarray, c
             pts = _clip_project(partial[j], kk, lim)
             if pts is None:
                 continue
-        draw.polygon(pts, fill=fills[j])
+        key = keys[j]
+        ink = inks.get(key)
+        if ink is None:
+            ink = inks[key] = core.draw_ink((key & 255, (key >> 8) & 255, key >> 16))
+        core.draw_polygon(pts, ink, 1)
 
 
 # Faces of a box as corner indices (box_corners order: bottom 0-3, top 4-7) with their outward normal in the
