@@ -45,7 +45,16 @@ from autodrive_p3.frames import global_to_local, navsim_to_answer
 from autodrive_p3.metrics import navsim_sim
 from autodrive_p3.rewards.functions import answer_to_navsim_poses
 from autodrive_p3.types import HISTORY, HORIZON, STEP_S, Sample
-from autodrive_p3.world.agents import PREDICT_S, Actor, Fleet, WorldState, curvature_speed, plan_accel, step_actor
+from autodrive_p3.world.agents import (
+    PREDICT_S,
+    Actor,
+    Fleet,
+    WorldState,
+    curvature_speed,
+    plan_accel,
+    plan_accels,
+    step_actor,
+)
 from autodrive_p3.world.camera import navsim_rig
 from autodrive_p3.world.ego import driving_command, relative_poses
 from autodrive_p3.world.render import Obj, render
@@ -197,12 +206,14 @@ class Episode:
             self._render(world)
         far = np.hypot(*(world.poses[:, :2] - world.poses[0, :2]).T) > FAR_M
         replan = k % AGENT_REPLAN_EVERY == 0
-        for i, a in enumerate(actors):
-            if i == 0 and self.state is not None:
-                continue
-            if a.behaviour == "drive" and (i == 0 or replan):
-                self.held[i] = plan_accel(a, i, world, lights, self.vcurves[i], not far[i])
-            step_actor(a, self.held[i], t, DT)
+        moving = range(1 if self.state is not None else 0, len(actors))
+        plan = [i for i in moving if actors[i].behaviour == "drive" and (i == 0 or replan)]
+        if plan:  # every decision of the step at once (each reads the world, not the others' decisions)
+            jobs = [(actors[i], i, world, lights, self.vcurves[i], bool(not far[i])) for i in plan]
+            for i, acc in zip(plan, plan_accels(jobs), strict=True):
+                self.held[i] = acc
+        for i in moving:
+            step_actor(actors[i], self.held[i], t, DT)
         if self.state is None and k + 1 == WARMUP_STEPS:
             self.state = self._handover()
         elif self.state is not None:

@@ -277,6 +277,178 @@ def plan_accel(
     return float(min(max(acc, -B_MAX), A_MAX))  # np.clip's value on a float, without its per-call cost
 
 
+Job = tuple[Actor, int, WorldState, dict[str, str], np.ndarray, bool]
+
+
+def plan_accels(jobs: list[Job]) -> list[float]:
+    """:func:`plan_accel` of every ``(actor, me, world, light_states, vcurve, others)`` job, batched: the same
+    arithmetic on each value as job by job (the same floats), with one set of numpy calls for all the jobs of a step
+    instead of one per actor (the per-call cost of numpy on a few elements was most of the decision's time).
+
+    Jobs sharing a world (the agents of one step) find their near actors together; every job's points are projected
+    on its own path and window in one flat projection (:func:`_project_jobs`).
+    """
+    pre = []
+    for actor, _, _, _, vcurve, _ in jobs:
+        v0 = desired_speed(actor, vcurve)
+        front = actor.s + actor.centre_offset + actor.length / 2
+        # Inside an intersection (past a stop line) an actor clears it: it no longer yields to crossing vehicles
+        # that are not already in its way (this keeps two yielding vehicles from blocking each other forever).
+        committed = any(2.0 < front - s_line < 30.0 for s_line, _ in actor.stop_lines)
+        pre.append((v0, front, committed, actor.width / 2 + 0.35, actor.path.pose_tuple(actor.s)))
+    # Only what is ahead and not far to the side can matter (in each actor's heading frame): the jobs of one world
+    # at once, float[A, N]. Rows (job, near actor) in group order, each job's rows consecutive.
+    groups: dict[int, list[int]] = {}
+    for q, job in enumerate(jobs):
+        if job[5]:
+            groups.setdefault(id(job[2]), []).append(q)
+    live, counts, parts = [], [], []
+    for qs in groups.values():
+        world = jobs[qs[0]][2]
+        poses = world.poses
+        hx = np.array([pre[q][4][0] for q in qs])[:, None]
+        hy = np.array([pre[q][4][1] for q in qs])[:, None]
+        c = np.array([math.cos(pre[q][4][2]) for q in qs])[:, None]
+        s_ = np.array([math.sin(pre[q][4][2]) for q in qs])[:, None]
+        dx, dy = poses[None, :, 0] - hx, poses[None, :, 1] - hy
+        fwd, side = c * dx + s_ * dy, -s_ * dx + c * dy
+        near = (fwd > -2.0) & (fwd < 85.0) & (np.abs(side) < 8.0 + 0.5 * np.maximum(fwd, 0.0))
+        near[np.arange(len(qs)), [jobs[q][1] for q in qs]] = False
+        n_near = near.sum(1).tolist()
+        if not any(n_near):
+            continue
+        cols = np.nonzero(near)[1]
+        live += [q for q, n in zip(qs, n_near, strict=True) if n]
+        counts += [n for n in n_near if n]
+        parts.append((world, cols))
+    kept: dict[int, tuple] = {}
+    if live:
+        # Stage 1: current positions only; keep what is in the corridor or could reach it within 3 s.
+        poses = np.concatenate([w.poses[i] for w, i in parts])
+        vels = np.concatenate([w.vels[i] for w, i in parts])
+        dims = np.concatenate([w.dims[i] for w, i in parts])
+        paths = [(jobs[q][0].path, jobs[q][0].s) for q in live]
+        s_now, d_now = _project_jobs(paths, counts, poses[:, :2])
+        rel = poses[:, 2] - _heading_jobs([p for p, _ in paths], counts, s_now)
+        speed = np.hypot(vels[:, 0], vels[:, 1])
+        along, across = footprint_extent(dims[:, 0], dims[:, 1], rel)
+        reach = speed * np.maximum(np.abs(np.sin(rel)), 0.15) * PREDICT_S[-1]
+        half_w = np.repeat([pre[q][3] for q in live], counts)
+        keep = np.abs(d_now) < half_w + across + reach + 0.3
+        # Stage 2: the predicted positions of those (projected only for what stage 1 keeps).
+        kcounts = np.add.reduceat(keep, np.cumsum(counts) - counts).tolist()
+        if any(kcounts):
+            o, fut, vru = 0, [], []
+            for w, i in parts:
+                k = keep[o : o + len(i)]
+                fut.append(w.future[i[k]])
+                vru.append(w.vru[i[k]] if w.vru is not None else np.zeros(int(k.sum()), bool))
+                o += len(i)
+            k_live = [q for q, n in zip(live, kcounts, strict=True) if n]
+            kc = [n for n in kcounts if n]
+            m = len(PREDICT_S)
+            s, d = _project_jobs([(jobs[q][0].path, jobs[q][0].s) for q in k_live], [m * n for n in kc],
+                                 np.concatenate(fut).reshape(-1, 2))  # fmt: skip
+            s, d = s.reshape(-1, m), d.reshape(-1, m)
+            rel, along, across, speed = rel[keep], along[keep], across[keep], speed[keep]
+            in_corr = np.abs(d) < (half_w[keep] + across)[:, None]
+            speed_along = speed * np.cos(rel)
+            aligned = np.cos(rel) > 0.7
+            lists = (s.tolist(), along.tolist(), in_corr.tolist(), aligned.tolist(), speed_along.tolist(),
+                     np.concatenate(vru).tolist())  # fmt: skip
+            o = 0
+            for q, n in zip(k_live, kc, strict=True):
+                kept[q] = (n, o, lists)
+                o += n
+    out = []
+    for q, (actor, _, _, light_states, _, _) in enumerate(jobs):
+        v0, front, committed, _, _ = pre[q]
+        acc = idm_accel(actor.v, v0, 1e9, 0.0)
+        if q in kept:
+            n, o, (s_l, along_l, in_corr_l, aligned_l, speed_along_l, vru_l) = kept[q]
+            # Python floats for the per-actor loop (numpy scalars cost more than the arithmetic; the same values).
+            ahead_of = actor.s + actor.centre_offset
+            for j in range(o, o + n):
+                s_j, al = s_l[j], along_l[j]
+                gap = s_j[0] - al - front
+                if s_j[0] <= ahead_of or gap > 80.0:
+                    continue
+                if aligned_l[j]:
+                    if not in_corr_l[j][0]:
+                        continue
+                    dv = actor.v - max(0.0, speed_along_l[j])
+                else:
+                    # Crossing or oncoming: a stopped obstacle if it is (or will be within 3 s) in my corridor ahead.
+                    only_now = committed and not vru_l[j]
+                    hits = [
+                        sv - al
+                        for b, (sv, ic) in enumerate(zip(s_j, in_corr_l[j], strict=True))
+                        if ic and sv - al > front - 1.0 and not (only_now and b)
+                    ]
+                    if not hits:
+                        continue
+                    gap = min(hits) - front
+                    dv = actor.v
+                acc = min(acc, idm_accel(actor.v, v0, gap, dv))
+        for s_line, light in actor.stop_lines:
+            gap = s_line - front
+            if gap < -0.5 or gap > 80.0:
+                continue
+            state = light_states.get(light, "green")
+            if state == "red" or (state == "yellow" and gap > actor.v**2 / (2 * 3.0)):
+                acc = min(acc, idm_accel(actor.v, v0, gap + S0 - 0.5, actor.v))
+        out.append(float(min(max(acc, -B_MAX), A_MAX)))  # np.clip's value on a float, without its per-call cost
+    return out
+
+
+def _project_jobs(paths: list[tuple[Polyline, float]], counts: list[int], pts: np.ndarray):
+    """:meth:`Polyline.project` of each job's ``counts[j]`` points (consecutive rows of ``pts``) on its path
+    ``paths[j] = (path, s)`` in the window ``(s - 10, s + 100)``, all in one flat set of (point, segment) pairs:
+    the same products, sums, clamps and first minimum per point as the path's own projection."""
+    segs = [path.window_segments((s_ - 10.0, s_ + 100.0)) for path, s_ in paths]
+    ax, ay, abx, aby, ln2, s0, lowfree, highfree = (np.concatenate([g[f] for g in segs]) for f in range(8))
+    nseg = np.array([len(g[0]) for g in segs])
+    job = np.repeat(np.arange(len(segs)), counts)  # per point
+    row_m = nseg[job]
+    row_seg0 = (np.cumsum(nseg) - nseg)[job]
+    starts = np.cumsum(row_m) - row_m
+    n_pairs = int(starts[-1] + row_m[-1])
+    pair_row = np.repeat(np.arange(len(job)), row_m)
+    local = np.arange(n_pairs) - starts[pair_row]
+    g = row_seg0[pair_row] + local
+    px, py = pts[pair_row, 0], pts[pair_row, 1]
+    apx, apy = px - ax[g], py - ay[g]
+    bx, by = abx[g], aby[g]
+    raw = (apx * bx + apy * by) / ln2[g]
+    lo_f, hi_f = lowfree[g], highfree[g]
+    t = raw.clip(0.0, 1.0)
+    t = np.where(lo_f, np.minimum(raw, 1.0), t)
+    t = np.where(hi_f, np.maximum(raw, 0.0), t)
+    t = np.where(lo_f & hi_f, raw, t)
+    dx, dy = px - (ax[g] + bx * t), py - (ay[g] + by * t)
+    d2 = dx * dx + dy * dy
+    best = np.minimum.reduceat(d2, starts)
+    jl = np.minimum.reduceat(np.where(d2 == best[pair_row], local, n_pairs), starts)
+    p = starts + jl
+    gj = row_seg0 + jl
+    s = s0[gj] + t[p] * np.sqrt(ln2[gj])
+    cross = abx[gj] * apy[p] - aby[gj] * apx[p]
+    return s, np.sign(cross) * np.sqrt(d2[p])
+
+
+def _heading_jobs(paths: list[Polyline], counts: list[int], s: np.ndarray) -> np.ndarray:
+    """:meth:`Polyline.heading` of each job's points (``counts[j]`` consecutive values of ``s``) on its path, at
+    once: one searchsorted over (job, arc length) keys in lexicographic order."""
+    n = np.array([len(p.s) for p in paths])
+    off = np.cumsum(n) - n
+    keys = np.repeat(np.arange(len(paths)), n) + 1j * np.concatenate([p.s for p in paths])
+    job = np.repeat(np.arange(len(paths)), counts)
+    pos = np.searchsorted(keys, job + 1j * s, side="right")
+    local = np.clip(pos - off[job] - 1, 0, n[job] - 2)
+    yaw_off = np.cumsum(n - 1) - (n - 1)
+    return np.concatenate([p._seg_yaw for p in paths])[yaw_off[job] + local]
+
+
 def step_actor(actor: Actor, acc: float, t: float, dt: float) -> None:
     """Advance one actor by ``dt`` seconds (semi-implicit Euler, speed never negative)."""
     if actor.behaviour in ("parked", "stopped"):

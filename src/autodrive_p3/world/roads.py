@@ -130,6 +130,20 @@ class Polyline:
         d = np.sign(cross) * np.sqrt(d2[k, j])
         return s, d
 
+    def window_segments(self, window: tuple[float, float]) -> tuple[np.ndarray, ...]:
+        """The segments :meth:`project` searches for ``window``: start x, start y, vector x, vector y, squared length,
+        arc length at the start, float[M] each; and bool[M] each: the first segment extrapolates before the path's
+        start, the last beyond its end (cached per window)."""
+        lo = min(max(0, bisect.bisect_left(self._s_list, window[0]) - 1), len(self.xy) - 2)
+        hi = min(len(self.xy) - 1, max(lo + 1, bisect.bisect_left(self._s_list, window[1]) + 1))
+        seg = self._seg_cache.get(("w", lo, hi))
+        if seg is None:
+            m = hi - lo
+            low, high = np.zeros(m, bool), np.zeros(m, bool)
+            low[0], high[-1] = lo == 0, hi == len(self.xy) - 1
+            seg = self._seg_cache[("w", lo, hi)] = (*self._segments(lo, hi), self.s[lo:hi].copy(), low, high)
+        return seg
+
     def _segments(self, lo: int, hi: int) -> tuple[np.ndarray, ...]:
         """Segments ``lo..hi-1``: start x, start y, vector x, vector y, squared length, float[M] each (cached: the
         actors project onto the same stretch of their path step after step)."""
@@ -138,7 +152,11 @@ class Polyline:
             a = self.xy[lo:hi]
             ab = self.xy[lo + 1 : hi + 1] - a
             seg = self._seg_cache[(lo, hi)] = (
-                a[:, 0].copy(), a[:, 1].copy(), ab[:, 0].copy(), ab[:, 1].copy(), (ab**2).sum(1)
+                a[:, 0].copy(),
+                a[:, 1].copy(),
+                ab[:, 0].copy(),
+                ab[:, 1].copy(),
+                (ab**2).sum(1),
             )
         return seg
 

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from autodrive_p3.world.agents import Fleet, curvature_speed, plan_accel, step_actor
+from autodrive_p3.world.agents import Fleet, curvature_speed, plan_accels, step_actor
 from autodrive_p3.world.scenario import EGO, Scene
 
 DT = 0.1
@@ -72,12 +72,12 @@ def simulate(scene: Scene, extra_s: float = 0.0) -> SimLog:
         # checks; it still follows its lane, curvature and lights.
         far = np.hypot(*(world.poses[:, :2] - world.poses[0, :2]).T) > FAR_M
         replan = k % AGENT_REPLAN_EVERY == 0
-        accs = [
-            plan_accel(a, i, world, states, vcurves[i], not far[i])
-            if a.behaviour == "drive" and (i == 0 or replan)
-            else held[i]
-            for i, a in enumerate(actors)
-        ]
+        # Every decision of the step at once (each reads the world, not the others' decisions).
+        plan = [i for i, a in enumerate(actors) if a.behaviour == "drive" and (i == 0 or replan)]
+        accs = list(held)
+        jobs = [(actors[i], i, world, states, vcurves[i], bool(not far[i])) for i in plan]
+        for i, acc in zip(plan, plan_accels(jobs), strict=True):
+            accs[i] = acc
         held = accs
         for a, acc in zip(actors, accs, strict=True):
             step_actor(a, acc, t, DT)
