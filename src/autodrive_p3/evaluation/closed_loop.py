@@ -19,7 +19,7 @@ like the open-loop ``gt`` baseline answers the labels. The same rollout gives th
 ``build_data.command.stop_distance_m`` in 3 s), as the label future does in ``data.navsim``.
 
 Policy calls are batched across episodes: every episode of a policy runs in lock step and each decision round is
-one ``generate`` call. Metrics: :mod:`autodrive_p3.evaluation.closed_loop_metrics`; command: ``autodrive-p3
+one ``generate`` call; the expert rollouts behind the round's prompts run in lock step too (:func:`expert_plans`). Metrics: :mod:`autodrive_p3.evaluation.closed_loop_metrics`; command: ``autodrive-p3
 drive``; stage: ``python -m stages.closed_loop``; docs/closed-loop.md.
 """
 
@@ -45,16 +45,7 @@ from autodrive_p3.frames import global_to_local, navsim_to_answer
 from autodrive_p3.metrics import navsim_sim
 from autodrive_p3.rewards.functions import answer_to_navsim_poses
 from autodrive_p3.types import HISTORY, HORIZON, STEP_S, Sample
-from autodrive_p3.world.agents import (
-    PREDICT_S,
-    Actor,
-    Fleet,
-    WorldState,
-    curvature_speed,
-    plan_accel,
-    plan_accels,
-    step_actor,
-)
+from autodrive_p3.world.agents import PREDICT_S, Actor, Fleet, WorldState, curvature_speed, plan_accels, step_actor
 from autodrive_p3.world.camera import navsim_rig
 from autodrive_p3.world.ego import driving_command, relative_poses
 from autodrive_p3.world.render import Obj, render
@@ -261,39 +252,27 @@ class Episode:
 
     # ---- the policy's view ----------------------------------------------------------------------------------------
 
-    def expert_plan(self, world: WorldState) -> np.ndarray:
-        """float[8, 3] the world's ego driver's 4 s plan from now (x fwd, y left, heading; relative to the ego).
-
-        Its planner along the route from the ego's projection on it, at the ego's speed, against the others' motion
-        predicted at 0.5 s (``WorldState.future``) and the lights' known cycles.
-        """
+    def _expert_start(self, world: WorldState) -> tuple[Actor, list[WorldState]]:
+        """The expert rollout's driver (the world's ego driver on the route from the ego's projection on it, at
+        the ego's speed) and the worlds it plans against: the others' motion predicted every 0.5 s."""
         ego, route = self.scene.ego, self.scene.ego.path
-        rear = self.state[:3]
-        s, _ = route.project(rear[None, :2], window=(self.s - 10.0, self.s + 40.0))
+        s, _ = route.project(self.state[None, :2], window=(self.s - 10.0, self.s + 40.0))
         self.s = float(s[0])
         ref = Actor("ref", ego.cls, ego.length, ego.width, ego.height, route, self.s, float(self.state[navsim_sim.VX]),
                     float(self.scene.extras["speed_limit"]), stop_lines=list(ego.stop_lines),
                     centre_offset=ego.centre_offset)  # fmt: skip
-        vcurve = self.vcurves[0]
         ahead = []
         for b in range(len(PREDICT_S)):
             fut = world.future[:, np.minimum(np.arange(len(PREDICT_S)) + b, len(PREDICT_S) - 1)]
             poses = np.c_[world.future[:, b], world.poses[:, 2]]
             ahead.append(WorldState(poses, world.vels, world.dims, fut, world.vru))
-        t0, out = self.k * DT, []
-        for step in range(PLAN_STEPS):
-            t = t0 + step * DT
-            w = ahead[min(int(step * DT / STEP_S), len(ahead) - 1)]
-            lights = {lid: lt.state(t) for lid, lt in self.scene.map.lights.items()}
-            step_actor(ref, plan_accel(ref, 0, w, lights, vcurve), t, DT)
-            if (step + 1) % DECISION_STEPS == 0:
-                out.append(route.pose(ref.s))
-        return relative_poses(rear, np.array(out))
+        return ref, ahead
 
-    def sample(self, policy: str) -> Sample:
-        """The evaluation sample of this moment (``data.navsim._frame_sample``'s fields, from the simulation)."""
-        k, world = self.k, self.world()
-        plan = navsim_to_answer(self.expert_plan(world))
+    def sample(self, policy: str, expert: np.ndarray) -> Sample:
+        """The evaluation sample of this moment (``data.navsim._frame_sample``'s fields, from the simulation);
+        ``expert``: this moment's plan of :func:`expert_plans`."""
+        k = self.k
+        plan = navsim_to_answer(expert)
         past = [k - DECISION_STEPS * j for j in range(HISTORY[SOURCE] - 1, 0, -1)]  # step k is not recorded yet
         origin = tuple(self.state[:3])
         poses = np.vstack([self.rec.ego[past, :3], self.state[:3]])
@@ -325,6 +304,30 @@ class Episode:
         tracked = navsim_sim.simulate_poses(self.state, rel[None])[0]
         self.pending = tracked[1 : DECISION_STEPS + 1]
         self.rec.plans.append((self.k, navsim_sim.relative_to_global(self.state[:3], rel)))
+
+
+def expert_plans(episodes: list[Episode]) -> list[np.ndarray]:
+    """float[8, 3] each episode's expert plan from now (x fwd, y left, heading; relative to the ego): the world's ego
+    driver's 4 s rollout along the route against the others' motion predicted at 0.5 s
+    (``WorldState.future``) and the lights' known cycles.
+
+    The episodes' rollouts run in lock step, each step's decisions in one :func:`plan_accels` call (the same floats
+    as one :func:`plan_accel` per episode and step).
+    """
+    starts = [ep._expert_start(ep.world()) for ep in episodes]
+    outs: list[list[np.ndarray]] = [[] for _ in episodes]
+    for step in range(PLAN_STEPS):
+        jobs = []
+        for ep, (ref, ahead) in zip(episodes, starts, strict=True):
+            t = ep.k * DT + step * DT
+            w = ahead[min(int(step * DT / STEP_S), len(ahead) - 1)]
+            lights = {lid: lt.state(t) for lid, lt in ep.scene.map.lights.items()}
+            jobs.append((ref, 0, w, lights, ep.vcurves[0], True))
+        for ep, (ref, _), out, acc in zip(episodes, starts, outs, plan_accels(jobs), strict=True):
+            step_actor(ref, acc, ep.k * DT + step * DT, DT)
+            if (step + 1) % DECISION_STEPS == 0:
+                out.append(ep.scene.ego.path.pose(ref.s))
+    return [relative_poses(ep.state[:3], np.array(out)) for ep, out in zip(episodes, outs, strict=True)]
 
 
 @dataclass
@@ -359,7 +362,7 @@ def drive(policy, name: str, params: Params, mode: str, history: bool = True, fr
         for ep in episodes:
             ep.advance()
         live = [ep for ep in episodes if ep.wants_decision]
-        samples = [ep.sample(name) for ep in live]
+        samples = [ep.sample(name, plan) for ep, plan in zip(live, expert_plans(live), strict=True)]
         if not history:
             samples = [dataclasses.replace(s, history=()) for s in samples]
         sim_s += time.perf_counter() - t0
