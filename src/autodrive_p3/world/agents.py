@@ -296,37 +296,42 @@ def plan_accels(jobs: list[Job]) -> list[float]:
         # that are not already in its way (this keeps two yielding vehicles from blocking each other forever).
         committed = any(2.0 < front - s_line < 30.0 for s_line, _ in actor.stop_lines)
         pre.append((v0, front, committed, actor.width / 2 + 0.35, actor.path.pose_tuple(actor.s)))
-    # Only what is ahead and not far to the side can matter (in each actor's heading frame): the jobs of one world
-    # at once, float[A, N]. Rows (job, near actor) in group order, each job's rows consecutive.
-    groups: dict[int, list[int]] = {}
-    for q, job in enumerate(jobs):
-        if job[5]:
-            groups.setdefault(id(job[2]), []).append(q)
-    live, counts, parts = [], [], []
-    for qs in groups.values():
-        world = jobs[qs[0]][2]
-        poses = world.poses
-        hx = np.array([pre[q][4][0] for q in qs])[:, None]
-        hy = np.array([pre[q][4][1] for q in qs])[:, None]
-        c = np.array([math.cos(pre[q][4][2]) for q in qs])[:, None]
-        s_ = np.array([math.sin(pre[q][4][2]) for q in qs])[:, None]
-        dx, dy = poses[None, :, 0] - hx, poses[None, :, 1] - hy
+    # Only what is ahead and not far to the side can matter (in each actor's heading frame): every job against the
+    # actors of its world at once, float[A, N] (the distinct worlds side by side, N rows in all).
+    active = [q for q, job in enumerate(jobs) if job[5]]
+    worlds: dict[int, tuple[int, WorldState]] = {}
+    for q in active:
+        if id(jobs[q][2]) not in worlds:
+            worlds[id(jobs[q][2])] = (sum(len(w.poses) for _, w in worlds.values()), jobs[q][2])
+    ws = [w for _, w in worlds.values()]
+    if len(ws) == 1:
+        w_poses, w_vels, w_dims, w_future = ws[0].poses, ws[0].vels, ws[0].dims, ws[0].future
+    elif ws:
+        w_poses, w_vels, w_dims, w_future = (np.concatenate([getattr(w, f) for w in ws])
+                                             for f in ("poses", "vels", "dims", "future"))  # fmt: skip
+    live, counts, cols = [], [], np.zeros(0, int)
+    if active:
+        hx = np.array([pre[q][4][0] for q in active])[:, None]
+        hy = np.array([pre[q][4][1] for q in active])[:, None]
+        c = np.array([math.cos(pre[q][4][2]) for q in active])[:, None]
+        s_ = np.array([math.sin(pre[q][4][2]) for q in active])[:, None]
+        dx, dy = w_poses[None, :, 0] - hx, w_poses[None, :, 1] - hy
         fwd, side = c * dx + s_ * dy, -s_ * dx + c * dy
         near = (fwd > -2.0) & (fwd < 85.0) & (np.abs(side) < 8.0 + 0.5 * np.maximum(fwd, 0.0))
-        near[np.arange(len(qs)), [jobs[q][1] for q in qs]] = False
+        off = np.array([worlds[id(jobs[q][2])][0] for q in active])
+        if len(ws) > 1:  # each job sees its own world only
+            n = np.array([len(jobs[q][2].poses) for q in active])
+            col = np.arange(len(w_poses))[None]
+            near &= (col >= off[:, None]) & (col < (off + n)[:, None])
+        near[np.arange(len(active)), off + [jobs[q][1] for q in active]] = False
         n_near = near.sum(1).tolist()
-        if not any(n_near):
-            continue
         cols = np.nonzero(near)[1]
-        live += [q for q, n in zip(qs, n_near, strict=True) if n]
-        counts += [n for n in n_near if n]
-        parts.append((world, cols))
+        live = [q for q, n in zip(active, n_near, strict=True) if n]
+        counts = [n for n in n_near if n]
     kept: dict[int, tuple] = {}
     if live:
         # Stage 1: current positions only; keep what is in the corridor or could reach it within 3 s.
-        poses = np.concatenate([w.poses[i] for w, i in parts])
-        vels = np.concatenate([w.vels[i] for w, i in parts])
-        dims = np.concatenate([w.dims[i] for w, i in parts])
+        poses, vels, dims = w_poses[cols], w_vels[cols], w_dims[cols]
         paths = [(jobs[q][0].path, jobs[q][0].s) for q in live]
         s_now, d_now = _project_jobs(paths, counts, poses[:, :2])
         rel = poses[:, 2] - _heading_jobs([p for p, _ in paths], counts, s_now)
@@ -338,24 +343,20 @@ def plan_accels(jobs: list[Job]) -> list[float]:
         # Stage 2: the predicted positions of those (projected only for what stage 1 keeps).
         kcounts = np.add.reduceat(keep, np.cumsum(counts) - counts).tolist()
         if any(kcounts):
-            o, fut, vru = 0, [], []
-            for w, i in parts:
-                k = keep[o : o + len(i)]
-                fut.append(w.future[i[k]])
-                vru.append(w.vru[i[k]] if w.vru is not None else np.zeros(int(k.sum()), bool))
-                o += len(i)
+            w_vru = np.concatenate([w.vru if w.vru is not None else np.zeros(len(w.poses), bool) for w in ws])
+            fut, vru = w_future[cols[keep]], w_vru[cols[keep]]
             k_live = [q for q, n in zip(live, kcounts, strict=True) if n]
             kc = [n for n in kcounts if n]
             m = len(PREDICT_S)
             s, d = _project_jobs([(jobs[q][0].path, jobs[q][0].s) for q in k_live], [m * n for n in kc],
-                                 np.concatenate(fut).reshape(-1, 2))  # fmt: skip
+                                 fut.reshape(-1, 2))  # fmt: skip
             s, d = s.reshape(-1, m), d.reshape(-1, m)
             rel, along, across, speed = rel[keep], along[keep], across[keep], speed[keep]
             in_corr = np.abs(d) < (half_w[keep] + across)[:, None]
             speed_along = speed * np.cos(rel)
             aligned = np.cos(rel) > 0.7
             lists = (s.tolist(), along.tolist(), in_corr.tolist(), aligned.tolist(), speed_along.tolist(),
-                     np.concatenate(vru).tolist())  # fmt: skip
+                     vru.tolist())  # fmt: skip
             o = 0
             for q, n in zip(k_live, kc, strict=True):
                 kept[q] = (n, o, lists)
