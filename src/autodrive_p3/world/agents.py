@@ -422,6 +422,8 @@ def _project_jobs(paths: list[tuple[Polyline, float]], counts: list[int], pts: n
     bx, by = abx[g], aby[g]
     raw = (apx * bx + apy * by) / ln2[g]
     lo_f, hi_f = lowfree[g], highfree[g]
+    # Clamped to the segment, but a path's first segment extrapolates before its start, its last beyond its end,
+    # and a one-segment path both ways (as Polyline.project).
     t = raw.clip(0.0, 1.0)
     t = np.where(lo_f, np.minimum(raw, 1.0), t)
     t = np.where(hi_f, np.maximum(raw, 0.0), t)
