@@ -19,8 +19,9 @@ like the open-loop ``gt`` baseline answers the labels. The same rollout gives th
 ``build_data.command.stop_distance_m`` in 3 s), as the label future does in ``data.navsim``.
 
 Policy calls are batched across episodes: every episode of a policy runs in lock step and each decision round is
-one ``generate`` call; the expert rollouts behind the round's prompts run in lock step too (:func:`expert_plans`). Metrics: :mod:`autodrive_p3.evaluation.closed_loop_metrics`; command: ``autodrive-p3
-drive``; stage: ``python -m stages.closed_loop``; docs/closed-loop.md.
+one ``generate`` call; the expert rollouts behind the round's prompts run in lock step too (:func:`expert_plans`).
+Metrics: :mod:`autodrive_p3.evaluation.closed_loop_metrics`; command: ``autodrive-p3 drive``; stage: ``python -m
+stages.closed_loop``; docs/closed-loop.md.
 """
 
 from __future__ import annotations
