@@ -35,8 +35,12 @@ $(STAMP): requirements/lock.txt pyproject.toml
 repro: setup
 	$(BIN)/dvc repro
 
+# Two pytest workers (pytest-xdist), one per core; whole files go to one worker (--dist loadfile), so a module's
+# fixture (the e2e `dvc repro`) runs once, in collection order (--no-loadscope-reorder: tests/conftest.py puts the
+# e2e and multi-process files first, so the longest starts at once). TEST_WORKERS=0: no workers, one process.
+TEST_WORKERS ?= 2
 test: setup
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder
 
 # The multi-seed demo study (docs/demo.md): `make reproduce`, or e.g. `make reproduce SEEDS=0 ARGS="--variants no_kl"`.
 SEEDS ?= 0 1 2

@@ -17,7 +17,16 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
 
+def _start_rank(item) -> int:
+    """0: the whole-pipeline tests (``e2e``), 1: the multi-process launches (``distributed``), 2: the rest."""
+    return 0 if item.get_closest_marker("e2e") else 1 if item.get_closest_marker("distributed") else 2
+
+
 def pytest_collection_modifyitems(config, items):
+    # The longest files first (a stable sort: the order within each rank is kept). `make test` runs two xdist
+    # workers over whole files in this order (--dist loadfile --no-loadscope-reorder): the e2e `dvc repro` starts
+    # on one worker at once and the rest shares the other, instead of the repro starting last.
+    items.sort(key=_start_rank)
     try:
         import torch
 
