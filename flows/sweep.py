@@ -124,10 +124,21 @@ def run_point(args: list[str], root: Path = REPO_ROOT) -> str:
     logger.info("running %s", " ".join(cmd))
     env = point_env(root)
     logger.info("MLflow store: %s", env["MLFLOW_TRACKING_URI"])
-    proc = subprocess.run(cmd, cwd=root, capture_output=True, text=True, env=env)
+    log = root / "logs" / "sweep" / f"{args[4]}.log"
+    log.parent.mkdir(parents=True, exist_ok=True)
+    with log.open("w") as f:  # the point's whole output (progress bars included), kept for a post-mortem
+        proc = subprocess.run(cmd, cwd=root, stdout=f, stderr=subprocess.STDOUT, text=True, env=env)
     if proc.returncode != 0:
-        raise RuntimeError(f"{' '.join(cmd)} failed ({proc.returncode}):\n{proc.stderr[-4000:]}")
+        raise RuntimeError(f"{' '.join(cmd)} failed ({proc.returncode}); whole output: {log}\n{error_tail(log)}")
     return args[4]
+
+
+def error_tail(log: Path, lines: int = 40) -> str:
+    """The last ``lines`` lines of a point's output without progress bars (tqdm's ``\\r`` redraws and ``it/s]``
+    lines filled the 4,000 characters an error message kept, hiding the traceback)."""
+    text = log.read_text(errors="replace").replace("\r", "\n")
+    kept = [ln for ln in text.splitlines() if ln.strip() and "it/s]" not in ln and "s/it]" not in ln]
+    return "\n".join(kept[-lines:])
 
 
 # (benchmark, metric) of grpo/p3 in the evaluate run, the column it becomes

@@ -26,23 +26,42 @@ def test_point_env_pins_the_repository_store(monkeypatch):
     assert env["MLFLOW_TRACKING_URI"] == "http://127.0.0.1:5000"
 
 
-def test_run_point_passes_the_store_to_dvc(monkeypatch):
+def test_run_point_passes_the_store_to_dvc_and_keeps_its_output(monkeypatch, tmp_path):
     seen = {}
+    returncode = 0
 
-    class Done:
-        returncode, stdout, stderr = 0, "", ""
-
-    def fake_run(cmd, cwd, capture_output, text, env):
+    def fake_run(cmd, cwd, stdout, stderr, text, env):
         seen.update(cmd=cmd, env=env)
+        # what a failed GRPO point printed: tqdm redraws after the traceback filled the old 4,000-character tail
+        stdout.write("Traceback (most recent call last):\nSettingsError: grpo.trainer.save_strategy: False\n")
+        stdout.write("".join(f"\r 50%|#####     | {i}/2 [00:18<00:18, 1.06it/s]" for i in range(300)) + "\n")
+
+        class Done:
+            pass
+
+        Done.returncode = returncode
         return Done()
 
     monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
     monkeypatch.setattr(sweep.subprocess, "run", fake_run)
     monkeypatch.setattr(sweep, "get_run_logger", lambda: logging.getLogger("sweep-test"))
+    monkeypatch.setattr(sweep, "point_env", lambda root: {"MLFLOW_TRACKING_URI": "sqlite:////x/mlflow.db"})
     point = sweep.sweep_points(weights=[(1, 1, 1, 7)], betas=[])[0]
-    assert sweep.run_point.fn(point, ROOT) == "grpo-w1-1-1-7"
+    assert sweep.run_point.fn(point, tmp_path) == "grpo-w1-1-1-7"
     assert seen["cmd"][2:6] == ["dvc", "exp", "run", "--temp"]
-    assert seen["env"]["MLFLOW_TRACKING_URI"] == f"sqlite:///{ROOT / 'mlruns' / 'mlflow.db'}"
+    assert seen["env"]["MLFLOW_TRACKING_URI"] == "sqlite:////x/mlflow.db"
+    log = tmp_path / "logs" / "sweep" / "grpo-w1-1-1-7.log"
+    assert "SettingsError" in log.read_text()
+    returncode = 255
+    with pytest.raises(RuntimeError) as e:
+        sweep.run_point.fn(point, tmp_path)
+    assert f"whole output: {log}" in str(e.value) and "SettingsError: grpo.trainer.save_strategy" in str(e.value)
+    assert "it/s]" not in str(e.value)
+
+
+def test_run_point_uses_the_repository_store(monkeypatch):
+    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
+    assert sweep.point_env(ROOT)["MLFLOW_TRACKING_URI"] == f"sqlite:///{ROOT / 'mlruns' / 'mlflow.db'}"
 
 
 def _log(client, exp_id, name, params, metrics, tags=None, kl=()):
