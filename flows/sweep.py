@@ -15,9 +15,12 @@ repository and passed down as ``MLFLOW_TRACKING_URI`` (a relative ``sqlite:///``
 ``MLFLOW_TRACKING_URI`` already set (a tracking server) is kept.
 
 The committed params are a point too (the paper's 1:2:2:5 with beta 0.01): with nothing changed DVC would find
-every stage cached and run nothing for it, so that point runs with ``--force --downstream grpo``: GRPO and every
-stage after it rerun into the sweep experiment, the upstream stages (world, data, SFT) come from the DVC cache (run
-``dvc repro`` once first). The beta point that equals it (the committed beta with the committed weights) is the
+every stage cached and run nothing for it, so that point names GRPO and every stage after it, in the graph's
+order, with ``--single-item --force``: those rerun into the sweep experiment, the upstream stages (world, data, SFT)
+come from the DVC cache (run ``dvc repro`` once first). Not ``--force --downstream grpo``: inside ``--temp`` DVC
+checks out only the targets and their dependencies, so evaluate's other inputs (``models/adaptive``, not upstream of
+GRPO) were missing and the point failed ("dependency 'models/adaptive' does not exist").
+The beta point that equals it (the committed beta with the committed weights) is the
 same experiment and runs once, as the weight point.
 
 Run::
@@ -54,33 +57,50 @@ BETAS = (0.0, 0.001, 0.01, 0.04)
 COMPONENTS = ("format", "perception", "prediction", "planning")
 
 
+def downstream_of(stage: str = "grpo", root: Path = REPO_ROOT) -> list[str]:
+    """``stage`` and every stage that depends on it, directly or not, dependencies first (DVC's own graph)."""
+    import networkx as nx
+    from dvc.repo import Repo
+
+    with Repo(str(root)) as repo:
+        graph = repo.index.graph  # an edge A -> B: stage A depends on B
+        start = next(s for s in graph.nodes if s.addressing == stage)
+        nodes = nx.ancestors(graph, start) | {start}
+        return [s.addressing for s in reversed(list(nx.topological_sort(graph.subgraph(nodes))))]
+
+
 def sweep_points(
     weights=WEIGHTS,
     betas=BETAS,
     experiment: str = "autodrive-p3-grpo-sweep",
     committed: tuple[tuple[float, ...], float] | None = None,
+    rerun: list[str] | None = None,
 ) -> list[list[str]]:
     """``dvc exp run`` argument lists: one per weight set (beta from params), one per beta (weights from params).
 
-    ``committed`` is (weights, beta) of params.yaml: the point equal to it is forced from ``grpo`` on (DVC would
-    skip it as cached) and listed once (its beta twin is left out).
+    ``committed`` is (weights, beta) of params.yaml: the point equal to it reruns the stages ``rerun`` (default
+    :func:`downstream_of` ``grpo``) with ``--single-item --force`` (DVC would skip it as cached) and is listed once
+    (its beta twin is left out).
 
     >>> pts = sweep_points(weights=[(1, 1, 1, 7)], betas=[0.0])
     >>> pts[0][:5]
     ['exp', 'run', '--temp', '-n', 'grpo-w1-1-1-7']
     >>> pts[1][-1]
     'grpo.trainer.beta=0.0'
-    >>> pts = sweep_points(weights=[(1, 2, 2, 5)], betas=[0.0, 0.01], committed=((1, 2, 2, 5), 0.01))
-    >>> [p[4] for p in pts], pts[0][-3:]
-    (['grpo-w1-2-2-5', 'grpo-beta0'], ['--force', '--downstream', 'grpo'])
+    >>> pts = sweep_points(weights=[(1, 2, 2, 5)], betas=[0.0, 0.01], committed=((1, 2, 2, 5), 0.01),
+    ...                    rerun=["grpo", "evaluate"])
+    >>> [p[4] for p in pts], pts[0][-4:]
+    (['grpo-w1-2-2-5', 'grpo-beta0'], ['--single-item', '--force', 'grpo', 'evaluate'])
     """
     same_w = tuple(map(float, committed[0])) if committed is not None else None
     same_b = float(committed[1]) if committed is not None else None
+    if committed is not None and rerun is None:
+        rerun = downstream_of("grpo")
     out = []
     for w in weights:
         name = "grpo-w" + "-".join(f"{x:g}" for x in w)
         sets = [f"rewards.weights.{c}={x}" for c, x in zip(COMPONENTS, w, strict=True)]
-        force = ["--force", "--downstream", "grpo"] if tuple(map(float, w)) == same_w else []
+        force = ["--single-item", "--force", *rerun] if tuple(map(float, w)) == same_w else []
         out.append(["exp", "run", "--temp", "-n", name, "-S", f"tracking.experiment={experiment}", *_flags(sets),
                     *force])  # fmt: skip
     for b in betas:
@@ -88,7 +108,7 @@ def sweep_points(
             continue  # the committed point, already run as its weight point
         sets = [f"grpo.trainer.beta={float(b)}"]
         name = f"grpo-beta{b:g}"
-        force = ["--force", "--downstream", "grpo"] if float(b) == same_b else []
+        force = ["--single-item", "--force", *rerun] if float(b) == same_b else []
         out.append(["exp", "run", "--temp", "-n", name, "-S", f"tracking.experiment={experiment}", *_flags(sets),
                     *force])  # fmt: skip
     return out

@@ -172,15 +172,15 @@ def test_dvc_metrics_show_is_readable(repro):
 
 @pytest.mark.e2e
 def test_the_committed_sweep_point_reruns_from_grpo(repro):
-    """flows.sweep forces its committed point (DVC finds it cached and would run nothing): `--force --downstream
-    grpo` reruns GRPO and every stage after it, never the world, data or SFT (P3-11 item 6). Dry run of the flags
-    the sweep gives `dvc exp run`, on the finished repro."""
+    """flows.sweep forces its committed point (DVC finds it cached and would run nothing): `--single-item --force`
+    with GRPO and every stage after it as targets reruns those, never the world, data or SFT (P3-11 item 6). Dry
+    run of the flags the sweep gives `dvc exp run`, on the finished repro."""
     from flows.sweep import committed_point, sweep_points
 
     _, run, first = repro
     assert first.returncode == 0
     point = next(p for p in sweep_points(committed=committed_point(ROOT)) if "--force" in p)
-    flags = point[point.index("--force") :]
+    flags = point[point.index("--single-item") :]
     dry = run(sys.executable, "-m", "dvc", "repro", "--dry", *flags)
     assert dry.returncode == 0, dry.stderr[-2000:]
     stages = {line.split("'")[1] for line in dry.stdout.splitlines() if line.startswith("Running stage")}

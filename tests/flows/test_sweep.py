@@ -143,3 +143,16 @@ def test_only_runs_the_named_points_and_names_an_unknown_one():
     assert sweep.select_points(points, None) == points
     with pytest.raises(SystemExit, match=r"unknown point\(s\) \['grpo-beta9'\]"):
         sweep.select_points(points, ["grpo-beta9"])
+
+
+def test_the_committed_point_names_grpo_and_every_stage_after_it():
+    """The committed point reruns GRPO and what follows it as explicit targets (`--single-item --force`): inside
+    `--temp` DVC checks out only the targets and their dependencies, and with `--force --downstream grpo` evaluate's
+    input models/adaptive (not upstream of GRPO) was missing in the copy."""
+    (point,) = [p for p in sweep.sweep_points(committed=sweep.committed_point()) if "--force" in p]
+    targets = point[point.index("--force") + 1 :]
+    assert point[point.index("--force") - 1] == "--single-item"
+    assert targets == sweep.downstream_of("grpo")
+    assert targets[0] == "grpo" and {"evaluate", "register", "report", "closed_loop", "distill@fast"} <= set(targets)
+    assert targets.index("evaluate") < targets.index("register") < targets.index("report")
+    assert not {"world", "build_data", "sft", "adaptive"} & set(targets)  # upstream / beside it: from the cache
