@@ -76,6 +76,10 @@ MUTATE_TIMEOUT ?= 28m
 MUTATE_CHILDREN ?= 2
 MUTATE_FRESH ?=
 mutate: setup
+	@# mutmut copies src/ and tests/ into mutants/ once, then re-mutates only the files of its scope: drop stale
+	@# plain copies (no .meta beside: not mutated; params.default.yaml too) and tests/, so that it copies them again
+	@if [ -d mutants/src ]; then rm -rf mutants/tests; find mutants/src -type f ! -name '*.meta' ! -name '*.spans' ! -path '*/__pycache__/*' | while read -r m; do \
+		[ -e "$$m.meta" ] || cmp -s "src/$${m#mutants/src/}" "$$m" || rm -f "$$m"; done; fi
 	-set -f; if [ -d mutants ] && [ -z "$(MUTATE_FRESH)" ]; then \
 		names=$$($(BIN)/python benchmarks/mutation_score.py --todo '$(MUTANTS)') || exit 1; \
 		if [ -z "$$names" ]; then echo "mutate: every mutant of $(MUTANTS) is killed"; exit 0; fi; \
