@@ -82,12 +82,18 @@ def test_rasterize_steps_and_valid():
     ]
     occ, valid = rasterize(recs, "uniad")
     assert occ.shape == (2, 6, 200, 200) and valid.tolist()[1] == [True] * 4 + [False] * 2
+    assert occ.dtype == valid.dtype == rasterize_frame([box()], "uniad").dtype == bool
     assert occ[0, 0].any() and occ[0, 5].any() and not occ[0, 1:5].any() and not occ[1].any()
 
 
-def test_rasterize_bad_step():
-    with pytest.raises(ValueError, match="step 7"):
+def test_rasterize_bad_records():
+    # the errors name the record (its metric_ref) and what is wrong
+    with pytest.raises(ValueError, match=r"^occupancy record 'a': box step 7 not in 1\.\.6$"):
         rasterize([{"metric_ref": "a", "valid": [True] * 6, "boxes": [box(step=7)]}], "uniad")
+    with pytest.raises(ValueError, match=r"^occupancy record 'b': valid: expected 6, got 5$"):
+        rasterize([{"metric_ref": "b", "valid": [True] * 5, "boxes": []}], "uniad")
+    with pytest.raises(ValueError, match=r"^convention: expected one of \('stp3', 'uniad'\), got 'vad'$"):
+        keeps("vehicle.car", True, "vad")
 
 
 @pytest.mark.parametrize("convention", ["stp3", "uniad"])
