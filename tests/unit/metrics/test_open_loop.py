@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -11,7 +13,10 @@ from autodrive_p3.metrics.open_loop import (
     ego_footprint,
     evaluate,
     evaluate_loop,
+    horizon_values,
+    l2_per_step,
     polygon_pixels,
+    trajectory_problem,
 )
 
 STEPS = np.arange(1, 7)
@@ -246,3 +251,87 @@ def test_non_finite_or_absurd_predictions_are_rejected_with_a_reason(value):
     out = evaluate(pred, gt, empty(2))
     assert out["n_rejected"] == 1 and 1 in out["rejected"] and out["n_samples"] == 1
     assert out["l2_3s"] == 0.0  # the valid sample alone
+
+
+def test_polygon_pixels_order_and_no_warning():
+    # row-major order, as skimage.draw.polygon; the horizontal edges divide by zero without a warning
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        rr, cc = polygon_pixels(np.array([1.0, 1.0, 3.0, 3.0]), np.array([1.0, 2.5, 2.5, 1.0]))
+    assert list(zip(rr.tolist(), cc.tolist(), strict=True)) == [(1, 1), (1, 2), (2, 1), (2, 2), (3, 1), (3, 2)]
+
+
+def test_huge_coordinates_are_tested_on_the_border():
+    # the float is clipped before the int32 cast: 1e12 m ahead is the last row (an int32 overflow would wrap to
+    # row 0), 1e12 m behind the first
+    occ = empty()
+    occ[0, :, GRID - 1, 98:102] = True
+    assert box_collision(np.zeros((1, 6, 2)) + [0.0, 1e12], occ, "uniad").all()
+    occ = empty()
+    occ[0, :, 0, 98:102] = True
+    assert box_collision(np.zeros((1, 6, 2)) + [0.0, -1e12], occ, "uniad").all()
+
+
+def test_loop_equals_vectorised_without_mask_and_on_the_border():
+    # the defaults (no mask, ST-P3) and the border rows / columns, where both clip the cell index to 0..199
+    rng = np.random.default_rng(7)
+    gt = np.cumsum(rng.normal([0, 2], [0.3, 1.0], (4, 6, 2)), axis=1)
+    pred = gt + rng.normal(0, 1.5, (4, 6, 2))
+    pred[0, :, 1], pred[1, :, 0] = 80.0, -80.0  # 80 m ahead: row 199; 80 m right: ST-P3 col 199
+    occ = empty(4)
+    occ[:, :, GRID - 1, :] = occ[:, :, :, GRID - 1] = True  # only the last row and column are occupied
+    a, b = evaluate(pred, gt, occ), evaluate_loop(pred, gt, occ)
+    assert a["collision_per_step"].tolist() == [0.5] * 6  # samples 0 and 1, on the border at every step
+    for key, value in b.items():
+        assert np.allclose(a[key], value), key
+
+
+def test_l2_per_step_uses_x_and_y_only():
+    # rows may carry more columns (a heading): only the first two count
+    gt = np.zeros((6, 3))
+    pred = np.tile([3.0, 4.0, 1.0], (6, 1))
+    assert l2_per_step(pred, gt).tolist() == [5.0] * 6
+
+
+def test_trajectory_problem_reasons_and_bound():
+    # the bound is strict: 1e4 m is still a plan; the reasons are part of the evaluation report
+    assert trajectory_problem(np.full((6, 2), 1e4)) is None
+    assert trajectory_problem(np.full((6, 2), -1.0001e4)) == "|coordinate| above 10000 m"
+    assert trajectory_problem(np.array([[np.inf, 0.0]] * 6)) == "non-finite coordinate"
+    assert trajectory_problem(np.zeros((0, 2))) is None
+
+
+def test_nothing_rejected_is_reported():
+    out = evaluate(straight(), straight(), empty())
+    assert (out["n_rejected"], out["rejected"], out["n_samples"]) == (0, {}, 1)
+
+
+def test_rejection_keeps_the_mask_and_the_convention():
+    # sample 1 is rejected; sample 0 keeps its mask (step 4 invalid: no L2, no collision) and UniAD's horizons
+    gt = straight(n=2)
+    pred = np.zeros((2, 6, 2)) + [3.0, 4.0]  # parked on the obstacle
+    pred[1, 0, 0] = np.nan
+    mask = np.ones((2, 6), bool)
+    mask[0, 3] = False
+    occ = _grid_with(RIGHT_UNIAD, n=2)
+    out = evaluate(pred, gt, occ, mask=mask, convention="uniad")
+    alone = evaluate(pred[:1], gt[:1], occ[:1], mask=mask[:1], convention="uniad")
+    assert out["n_rejected"] == 1 and out["rejected"] == {1: "non-finite coordinate"}
+    assert out["l2_per_step"][3] == 0.0 and out["collision_per_step"].tolist() == [1, 1, 1, 0, 1, 1]
+    for key in ("l2_1s", "l2_2s", "l2_3s", "collision_1s", "collision_2s", "collision_3s"):
+        assert out[key] == alone[key], key
+    assert out["collision_2s"] == 0.0  # UniAD: the value at step 4 (ST-P3 would average steps 1..4: 0.75)
+
+
+def test_error_messages():
+    gt = straight()
+    with pytest.raises(ValueError, match=r"^mask: expected \(1, 6\), got \(1, 5\)$"):
+        evaluate(gt, gt, empty(), mask=np.ones((1, 5), bool))
+    with pytest.raises(ValueError, match="^no samples to evaluate$"):
+        evaluate(np.zeros((0, 6, 2)), np.zeros((0, 6, 2)), empty(0))
+    with pytest.raises(
+        ValueError, match=r"^no valid prediction to evaluate: all 1 rejected \(non-finite coordinate\)"
+    ):
+        evaluate(gt + np.nan, gt, empty())
+    with pytest.raises(ValueError, match=r"^convention: expected one of \('stp3', 'uniad'\), got 'vad'$"):
+        horizon_values(np.zeros(6), "vad")
