@@ -109,6 +109,10 @@ POLYGON_CASES = [
     ([0.5, 0.5, 2.5, 2.5], [0.5, 1.5, 1.5, 0.5], {(1, 1), (2, 1)}),
     # negative coordinates are cut at 0 (skimage starts the scan at max(0, min))
     ([-2, -2, 1, 1], [0, 1, 1, 0], {(0, 0), (0, 1), (1, 0), (1, 1)}),
+    # a vertex exactly 1e-12 right of pixel (1, 0), then exactly 1e-12 below pixel (0, 1): the vertex tolerance is
+    # strict, so neither pixel is in
+    ([1, 0, 2], [1e-12, 2, 2], {(0, 2), (1, 1), (1, 2), (2, 2)}),
+    ([1e-12, 2, 2], [1, 0, 2], {(1, 1), (2, 0), (2, 1), (2, 2)}),
 ]
 
 
