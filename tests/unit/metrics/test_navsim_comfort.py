@@ -1,11 +1,13 @@
 """NAVSIM comfort bounds at their boundaries: every nuPlan v1 bound (strict) just inside, at and just outside, and
 the v2 extended-comfort RMS limits (inclusive). Signals are chosen so the Savitzky-Golay filters reproduce them
-exactly (constants, lines, parabolas: degree <= the filter's), after the scorer's rounding to 8 decimals."""
+exactly (constants, lines, parabolas: degree <= the filter's), after the scorer's rounding to 8 decimals; then the
+filters' windows and orders on a wave no filter reproduces, the history-comfort centre shift, the EC frame gap."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.signal import savgol_filter
 
 from autodrive_p3.metrics import navsim_comfort as nc
 from autodrive_p3.metrics import navsim_sim as sim
@@ -101,3 +103,74 @@ EC_BOUNDS = [
 @pytest.mark.parametrize(("feature", "delta", "ec"), EC_BOUNDS)
 def test_extended_comfort_bound(feature, delta, ec):
     assert extended_comfort(*_ec_pair(feature, delta)) == ec
+
+
+# The filters' windows and orders, pinned on a signal no filter reproduces exactly (the cases above are polynomials
+# of degree <= the filter's, which any window or order passes through unchanged): scipy's savgol_filter with
+# nuPlan's parameters, rounded to 8 decimals, written out independently of the scorer's matrix form.
+def _ref(y, window, poly, deriv=0):
+    return np.round(savgol_filter(y, min(window, y.shape[-1]), poly, deriv=deriv, delta=0.1, axis=-1), 8)
+
+
+_wave = 1.0 + 0.3 * np.sin(2.1 * _t + 0.4) + 0.2 * np.sin(5.3 * _t + 1.0) + 0.05 * np.sin(11.0 * _t)  # > 0
+
+# (check, column, v1 filtered signal of the wave): jerk on |a| = ay here (positive), lon jerk on ax
+FILTERS_V1 = [
+    ("jerk", "ay", _ref(_ref(_wave, 8, 2), 41, 2, deriv=1), nc.MAX_ABS_MAG_JERK),
+    ("lon_jerk", "ax", _ref(_ref(_wave, 8, 2), 41, 2, deriv=1), nc.MAX_ABS_LON_JERK),
+    ("yaw_accel", "h", _ref(_wave, 5, 3, deriv=2), nc.MAX_ABS_YAW_ACCEL),
+    ("yaw_rate", "h", _ref(_wave, 5, 2, deriv=1), nc.MAX_ABS_YAW_RATE),
+]
+
+
+@pytest.mark.parametrize(("check", "column", "filtered", "bound"), FILTERS_V1, ids=[f[0] for f in FILTERS_V1])
+def test_v1_filters_on_a_wave(check, column, filtered, bound):
+    # the wave scaled so that its filtered peak sits 1e-6 (relative) under, then over the bound
+    scale = bound / np.abs(filtered).max()
+    for factor, passes in ((1 - 1e-6, True), (1 + 1e-6, False)):
+        states = _states(**{column: _wave * scale * factor})
+        assert bool(comfort_checks_v1(states)[0, CHECKS.index(check)]) is passes, factor
+
+
+def test_ec_features_on_a_wave():
+    # the four EC signals: |a| (window 8, order 2), its jerk (15, 2, first derivative), the yaw rate and the yaw
+    # acceleration (window 5, order 2, first and second derivatives)
+    s = np.zeros((1, 41, 11))
+    s[0, :, sim.AX], s[0, :, sim.AY], s[0, :, sim.H] = _wave, 0.5 * _wave[::-1], 0.3 * _wave
+    acc = _ref(np.hypot(_wave, 0.5 * _wave[::-1]), 8, 2)
+    expected = {
+        "acceleration": acc,
+        "jerk": _ref(acc, 15, 2, deriv=1),
+        "yaw_rate": _ref(0.3 * _wave, 5, 2, deriv=1),
+        "yaw_accel": _ref(0.3 * _wave, 5, 2, deriv=2),
+    }
+    got = nc._ec_features(s)
+    assert list(got) == list(expected)
+    for name, value in expected.items():
+        assert np.allclose(got[name][0], value, rtol=0, atol=2e-8), name
+
+
+# History comfort moves the longitudinal acceleration to the vehicle centre: a + d w^2 + d dw (d = 1.461 m), with
+# w and dw the yaw-rate and yaw-acceleration columns (the heading, and so the yaw checks, stay 0)
+HC_CENTRE = [
+    ({"w": 1.25}, 1.0),  # + d w^2 = 2.283 m/s^2: under the 2.40 maximum (d w^3 would be 2.853)
+    ({"w": 1.4}, 0.0),  # + d w^2 = 2.864: over (subtracted, it would pass)
+    ({"dw": 1.8}, 0.0),  # + d dw = 2.630: over (subtracted, it would pass)
+    ({"dw": -1.8}, 1.0),  # - 2.630: inside the -4.05 minimum
+]
+
+
+@pytest.mark.parametrize(("columns", "hc"), HC_CENTRE)
+def test_history_comfort_centre_shift(columns, hc):
+    s = np.zeros((1, 41, 11))
+    for name, value in columns.items():
+        s[0, :, {"w": sim.YAW_RATE, "dw": sim.YAW_ACC}[name]] = value
+    assert nc.history_comfort(s[0, :4], s).tolist() == [hc]
+
+
+@pytest.mark.parametrize("interval_s", [0.0, 0.55, -0.1])
+def test_extended_comfort_interval_bounds(interval_s):
+    # the frame gap is open on both sides: 0 s (the same frame) and 0.55 s are refused
+    s = np.zeros((41, 11))
+    with pytest.raises(ValueError, match=r"^extended_comfort: frames must be 0 < dt < 0\.55 s apart"):
+        extended_comfort(s, s, interval_s)
