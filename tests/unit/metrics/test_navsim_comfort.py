@@ -37,6 +37,7 @@ BOUNDS_V1 = [
     ("lon_accel", _states(ax=2.39), True),  # 2.39 m/s^2: just under the 2.40 maximum
     ("lon_accel", _states(ax=2.40), False),  # at 2.40: the bound is strict
     ("lon_accel", _states(ax=2.41), False),  # above
+    ("lon_accel", _states(ax=2.40 - 4e-9), False),  # rounded to 8 decimals first: on the bound
     ("lon_accel", _states(ax=-4.04), True),  # braking -4.04: just inside the -4.05 minimum
     ("lon_accel", _states(ax=-4.05), False),  # at -4.05: strict
     ("lon_accel", _states(ax=-4.06), False),  # beyond
@@ -166,6 +167,25 @@ def test_history_comfort_centre_shift(columns, hc):
     for name, value in columns.items():
         s[0, :, {"w": sim.YAW_RATE, "dw": sim.YAW_ACC}[name]] = value
     assert nc.history_comfort(s[0, :4], s).tolist() == [hc]
+
+
+# History comfort's windows (8 for the accelerations, 15 for the jerks) on 4 past + 41 simulated states, treated as
+# one uniform 0.1 s series: a slow wave straddling the lon-accel bound, a fast one straddling the lon-jerk bound
+_t45 = np.arange(45) * 0.1
+HC_WAVES = [
+    ("lon_accel", 1.0 + 0.2 * np.sin(1.3 * _t45) + 0.1 * np.sin(3.1 * _t45 + 0.5), nc.MAX_LON_ACCEL),
+    ("lon_jerk", np.sin(6.0 * _t45) + 0.3 * np.sin(2.3 * _t45 + 1.0), nc.MAX_ABS_LON_JERK),
+]
+
+
+@pytest.mark.parametrize(("check", "wave", "bound"), HC_WAVES, ids=[w[0] for w in HC_WAVES])
+def test_history_comfort_windows_on_a_wave(check, wave, bound):
+    filtered = _ref(wave, 8, 2) if check == "lon_accel" else _ref(_ref(wave, 8, 2), 15, 2, deriv=1)
+    scale = bound / np.abs(filtered).max()
+    for factor, hc in ((1 - 1e-6, 1.0), (1 + 1e-6, 0.0)):
+        s = np.zeros((1, 45, 11))
+        s[0, :, sim.AX] = wave * scale * factor
+        assert nc.history_comfort(s[0, :4], s[:, 4:]).tolist() == [hc], factor
 
 
 @pytest.mark.parametrize("interval_s", [0.0, 0.55, -0.1])
