@@ -194,3 +194,17 @@ def test_extended_comfort_interval_bounds(interval_s):
     s = np.zeros((41, 11))
     with pytest.raises(ValueError, match=r"^extended_comfort: frames must be 0 < dt < 0\.55 s apart"):
         extended_comfort(s, s, interval_s)
+
+
+def test_unwrap_brings_each_step_into_pi_per_row():
+    # nuPlan's unwrap: every step's heading change is brought into [-pi, pi] by whole turns, row by row (a second
+    # trajectory in the batch is not shifted by the first one's turns)
+    steps = np.array([1.2, -1.2, 0.9, 2.05, -2.9]) * np.pi  # -> -0.8, 0.8, 0.9, 0.05, -0.9 (pi)
+    h = np.stack([np.concatenate([[0.3], 0.3 + np.cumsum(steps)]), np.full(6, 0.3)])
+    u = nc._unwrap(h)
+    assert np.allclose(np.diff(u[0]) / np.pi, [-0.8, 0.8, 0.9, 0.05, -0.9])
+    assert u[0, 0] == 0.3 and np.array_equal(u[1], h[1])
+    # a heading wrapped at +-pi scores as the continuous turn it is
+    turn = 0.9 * _t + np.pi - 1.0  # passes +pi at t = 1.1 s
+    wrapped = (turn + np.pi) % (2 * np.pi) - np.pi
+    assert np.array_equal(comfort_checks_v1(_states(h=wrapped)), comfort_checks_v1(_states(h=turn)))
