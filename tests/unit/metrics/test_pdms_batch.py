@@ -8,8 +8,8 @@ import pytest
 from typer.testing import CliRunner
 
 from autodrive_p3.cli import app
-from autodrive_p3.metrics import pdms
-from autodrive_p3.metrics.pdms_batch import score_files
+from autodrive_p3.metrics import pdms, pdms_batch
+from autodrive_p3.metrics.pdms_batch import score_files, to_json_line
 from tests.unit.metrics.pdms_scenes import base_case, random_case, straight
 
 
@@ -81,3 +81,31 @@ def test_errors_name_file_line_and_field(files, tmp_path):
     c.write_text(json.dumps(base_case(token="x", ego={"x": 0})) + "\n")
     with pytest.raises(ValueError, match=r"cases\.jsonl:1: case x: ego: missing"):
         score_files(c, t, progress=False)
+
+
+def test_defaults_and_the_human_filter_in_process(tmp_path, capsys, monkeypatch):
+    # the human drove off-road too: DAC 0 without the v2 human filter, 1 with it; in process (one worker)
+    case, poses = base_case(token="h", human_trajectory=straight(10, dy=-6)), straight(10, dy=-6)
+    c, t = tmp_path / "cases.jsonl", tmp_path / "traj.jsonl"
+    c.write_text(json.dumps(case) + "\n")
+    t.write_text(json.dumps({"token": "h", "poses": poses}) + "\n")
+
+    def no_pool(workers):
+        raise AssertionError(f"a pool of {workers} for the default of one worker")
+
+    monkeypatch.setattr(pdms_batch, "PdmsPool", no_pool)
+    (row,) = score_files(c, t)  # defaults: v1, no human filter, one worker, a progress bar
+    assert {k: row[k] for k in pdms.KEYS["v1"]} == pytest.approx(pdms.score(case, poses, "v1"))
+    assert "PDMS v1" in capsys.readouterr().err
+    (row,) = score_files(c, t, "v2", human_penalty_filter=True, progress=False)
+    expected = pdms.score(case, poses, "v2", human_penalty_filter=True)
+    assert row["dac"] == 1.0 and {k: row[k] for k in pdms.KEYS["v2"]} == pytest.approx(expected)
+    assert capsys.readouterr().err == ""  # progress=False: no bar
+    (row,) = score_files(c, t, "v2", progress=False)
+    assert row["dac"] == 0.0
+
+
+def test_to_json_line_writes_nan_as_null():
+    # an EC without a previous frame is NaN: null in the output; other values as they are
+    line = to_json_line({"token": "t", "ec": float("nan"), "score": 0.5, "n": 1})
+    assert line == '{"token": "t", "ec": null, "score": 0.5, "n": 1}'
