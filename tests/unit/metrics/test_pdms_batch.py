@@ -75,9 +75,10 @@ def test_errors_name_file_line_and_field(files, tmp_path):
     bad.write_text(json.dumps({"token": "nope", "poses": straight(5)}) + "\n")
     with pytest.raises(ValueError, match=r"bad\.jsonl:1: token 'nope' is not in"):
         score_files(c, bad, progress=False)
-    bad.write_text(json.dumps({"token": "rand0", "poses": [[0, 0, 0]] * 7}) + "\n")
-    with pytest.raises(ValueError, match=r"bad\.jsonl:1: poses"):
-        score_files(c, bad, progress=False)
+    for poses in ([[0, 0, 0]] * 7, "8 x [x, y, heading]"):  # 7 poses; not a list at all
+        bad.write_text(json.dumps({"token": "rand0", "poses": poses}) + "\n")
+        with pytest.raises(ValueError, match=r"bad\.jsonl:1: poses: expected 8 x \[x, y, heading\] finite numbers"):
+            score_files(c, bad, progress=False)
     c.write_text(json.dumps(base_case(token="x", ego={"x": 0})) + "\n")
     with pytest.raises(ValueError, match=r"cases\.jsonl:1: case x: ego: missing"):
         score_files(c, t, progress=False)
