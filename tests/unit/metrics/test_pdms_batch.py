@@ -110,3 +110,51 @@ def test_to_json_line_writes_nan_as_null():
     # an EC without a previous frame is NaN: null in the output; other values as they are
     line = to_json_line({"token": "t", "ec": float("nan"), "score": 0.5, "n": 1})
     assert line == '{"token": "t", "ec": null, "score": 0.5, "n": 1}'
+
+
+def test_read_trajectories_lines(tmp_path):
+    # blank lines are skipped (the reading goes on); a line that is not an object, or not JSON, names its line
+    t = tmp_path / "t.jsonl"
+    good = json.dumps({"token": "a", "poses": straight(5)})
+    t.write_text(good + "\n\n" + good.replace('"a"', '"b"') + "\n")
+    assert [r["token"] for r in pdms_batch.read_trajectories(t)] == ["a", "b"]
+    t.write_text(good + "\n[1, 2]\n")
+    with pytest.raises(ValueError, match=r"t\.jsonl:2: token: expected a string$"):
+        pdms_batch.read_trajectories(t)
+    t.write_text("{oops\n")
+    with pytest.raises(ValueError, match=r"t\.jsonl:1: not JSON \("):
+        pdms_batch.read_trajectories(t)
+
+
+def test_score_trajectories_defaults_pool_and_folder(files, tmp_path, monkeypatch):
+    c, _, cases, trajs = files
+    folder = tmp_path / "cases"
+    folder.mkdir()
+    (folder / "part.jsonl").write_text(c.read_text())  # a folder of metric-case files reads the same
+    pools = []
+
+    class FakePool:  # in process, but records that the pool was used and closed
+        def __init__(self, workers):
+            pools.append({"workers": workers, "closed": False})
+
+        def map(self, fn, tasks):
+            return [fn({}, t) for t in tasks]
+
+        def close(self):
+            pools[-1]["closed"] = True
+
+    monkeypatch.setattr(pdms_batch, "PdmsPool", FakePool)
+    rows = pdms_batch.score_trajectories(folder, trajs[:2], progress=False)  # defaults: v1, one worker
+    by_token = {x["token"]: x for x in cases}
+    for row, traj in zip(rows, trajs[:2], strict=True):
+        expected = pdms.score(by_token[traj["token"]], traj["poses"], "v1")
+        assert {k: row[k] for k in pdms.KEYS["v1"]} == pytest.approx(expected) and "ec" not in row
+    assert pools == []
+    assert pdms_batch.score_trajectories(c, trajs[:2], workers=2, progress=False) == rows
+    assert pools == [{"workers": 2, "closed": True}]
+    with pytest.raises(ValueError, match=r"^trajectories:1: token 'nope' is not in "):
+        pdms_batch.score_trajectories(c, [{"token": "nope", "poses": trajs[0]["poses"]}])
+    with pytest.raises(ValueError, match=r"^extended comfort exists in navsim v2 only \(use version v2\)$"):
+        pdms_batch.score_trajectories(c, trajs, extended_comfort=True)
+    with pytest.raises(ValueError, match="^extended comfort needs exactly one trajectory per token$"):
+        pdms_batch.score_trajectories(c, trajs, "v2", extended_comfort=True)
