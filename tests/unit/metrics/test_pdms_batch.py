@@ -97,7 +97,8 @@ def test_defaults_and_the_human_filter_in_process(tmp_path, capsys, monkeypatch)
     monkeypatch.setattr(pdms_batch, "PdmsPool", no_pool)
     (row,) = score_files(c, t)  # defaults: v1, no human filter, one worker, a progress bar
     assert {k: row[k] for k in pdms.KEYS["v1"]} == pytest.approx(pdms.score(case, poses, "v1"))
-    assert "PDMS v1" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "PDMS v1: 100%" in err and "1/1" in err  # the bar: version, total
     (row,) = score_files(c, t, "v2", human_penalty_filter=True, progress=False)
     expected = pdms.score(case, poses, "v2", human_penalty_filter=True)
     assert row["dac"] == 1.0 and {k: row[k] for k in pdms.KEYS["v2"]} == pytest.approx(expected)
@@ -126,7 +127,7 @@ def test_read_trajectories_lines(tmp_path):
         pdms_batch.read_trajectories(t)
 
 
-def test_score_trajectories_defaults_pool_and_folder(files, tmp_path, monkeypatch):
+def test_score_trajectories_defaults_pool_and_folder(files, tmp_path, monkeypatch, capsys):
     c, _, cases, trajs = files
     folder = tmp_path / "cases"
     folder.mkdir()
@@ -152,6 +153,8 @@ def test_score_trajectories_defaults_pool_and_folder(files, tmp_path, monkeypatc
     assert pools == []
     assert pdms_batch.score_trajectories(c, trajs[:2], workers=2, progress=False) == rows
     assert pools == [{"workers": 2, "closed": True}]
+    pdms_batch.score_trajectories(c, trajs[:1])
+    assert "PDMS v1: 100%" in capsys.readouterr().err  # a progress bar by default
     with pytest.raises(ValueError, match=r"^trajectories:1: token 'nope' is not in "):
         pdms_batch.score_trajectories(c, [{"token": "nope", "poses": trajs[0]["poses"]}])
     with pytest.raises(ValueError, match=r"^extended comfort exists in navsim v2 only \(use version v2\)$"):
