@@ -60,3 +60,24 @@ def test_read_cases_names_file_and_line(tmp_path):
         read_cases(f)
     f.write_text(json.dumps(base_case()) + "\n\n")
     assert [c["token"] for c in read_cases(f)] == ["tok0"]
+
+
+# The whole message of the shared checks (the cases above match the field only)
+MESSAGES = [
+    (("map",), "x", "case tok0: map: expected a list, got str"),  # not a list
+    (("token",), "", "case : token: expected a non-empty string, got ''"),  # empty token
+    # a short row, then rows whose numbers numpy cannot hold (2**70: an object array), both naming the field
+    (
+        ("human_trajectory", 3),
+        [1.0, 0.0],
+        "case tok0: human_trajectory[3]: expected a list of 3 numbers, got [1.0, 0.0]",
+    ),
+    (("human_trajectory", 3), [2**70, 0, 0], "case tok0: human_trajectory: expected rows of 3 finite numbers"),
+]
+
+
+@pytest.mark.parametrize("path,value,message", MESSAGES)
+def test_error_messages(path, value, message):
+    with pytest.raises(MetricCaseError) as err:
+        validate_case(_set(path, value))
+    assert str(err.value) == message
