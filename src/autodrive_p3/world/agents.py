@@ -267,6 +267,12 @@ def plan_accel(
                 gap = float(np.min(s[j][hit] - along_l[j])) - front
                 dv = actor.v
             acc = min(acc, idm_accel(actor.v, v0, gap, dv))
+    return _stop_lines_and_bounds(actor, v0, front, light_states, acc)
+
+
+def _stop_lines_and_bounds(actor: Actor, v0: float, front: float, light_states: dict[str, str], acc: float) -> float:
+    """``acc`` lowered for the red (or too-late yellow) stop lines ahead of ``actor``, then bounded to
+    [-B_MAX, A_MAX]: the last rule of a decision, shared by :func:`plan_accel` and :func:`plan_accels`."""
     for s_line, light in actor.stop_lines:
         gap = s_line - front
         if gap < -0.5 or gap > 80.0:
@@ -391,14 +397,7 @@ def plan_accels(jobs: list[Job]) -> list[float]:
                     gap = min(hits) - front
                     dv = actor.v
                 acc = min(acc, idm_accel(actor.v, v0, gap, dv))
-        for s_line, light in actor.stop_lines:
-            gap = s_line - front
-            if gap < -0.5 or gap > 80.0:
-                continue
-            state = light_states.get(light, "green")
-            if state == "red" or (state == "yellow" and gap > actor.v**2 / (2 * 3.0)):
-                acc = min(acc, idm_accel(actor.v, v0, gap + S0 - 0.5, actor.v))
-        out.append(float(min(max(acc, -B_MAX), A_MAX)))  # np.clip's value on a float, without its per-call cost
+        out.append(_stop_lines_and_bounds(actor, v0, front, light_states, acc))
     return out
 
 
