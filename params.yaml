@@ -251,7 +251,7 @@ grpo:
 distill:                  # rejection-sampling distillation, DVC stages distill@fast / distill@detailed (stages/distill.py)
   modes: [fast]           # the students trained (distill@<mode>; one not listed writes only skipped.json). The
                           #   embedded default trains the fast chain (docs/thinking-modes.md: its detailed SFT is
-                          #   ~7x slower here); a detailed chain: sft.mode detailed and [fast, detailed]
+                          #   ~7x slower here); the detailed chain: infra/profiles/modes.yaml
   sources: [nuscenes]     # benchmarks whose train prompts the P3-GRPO model (models/grpo/<grpo.variant>) answers
   max_train_samples: 8    # prompts per source; 0 = the whole train split
   samples_per_prompt: 4   # K answers drawn per prompt, in the teacher's trained mode (its p3_mode.json)
