@@ -228,6 +228,25 @@ def test_answer_to_navsim_poses(points, poses):
     assert answer_to_navsim_poses(points) == pytest.approx(np.array(poses))
 
 
+def test_answer_to_navsim_poses_has_no_negative_zero():
+    # straight ahead: NAVSIM y = -x and the heading atan2(-dx, dy) are both -0.0 before the + 0.0
+    poses = answer_to_navsim_poses([[0.0, 1.0], [0.0, 2.0]])
+    assert poses.tolist() == [[1.0, 0.0, 0.0], [2.0, 0.0, 0.0]]
+    assert not np.signbit(poses).any()
+    assert not np.signbit(answer_to_navsim_poses([[0.0, 1.0, 0.0]])).any()  # with a heading given
+
+
+def test_answer_to_navsim_poses_computes_in_float64():
+    # float32 waypoints give the poses of their float64 widening, bit for bit: the travel headings come from
+    # float64 steps (a float32 step 0.3f - 0.1f rounds, and moves the second heading by ~3e-9 rad)
+    p32 = np.array([[0.1, 1.0], [0.3, 3.7]], dtype=np.float32)
+    got = answer_to_navsim_poses(p32)
+    assert got.dtype == np.float64
+    assert np.array_equal(got, answer_to_navsim_poses(p32.astype(np.float64)))
+    # integer waypoints (x, y, heading) are widened to float exactly (no float32 step to round)
+    assert answer_to_navsim_poses([[0, 1, 0], [1, 2, 1]]).tolist() == [[1.0, 0.0, 0.0], [2.0, -1.0, 1.0]]
+
+
 def test_load_metric_cases(tmp_path):
     from tests.unit.metrics.pdms_scenes import base_case
 
@@ -315,6 +334,18 @@ def test_default_rewards_are_gated():
     assert [R()([broken], **cols) for R in (PerceptionReward, PredictionReward, PlanningReward)] == [[0.0]] * 3
     assert PlanningReward(format_gate=False)([broken], **cols) == [1.0]
     assert PredictionReward(format_gate=False)([broken], **cols) == [1.0]
+
+
+def test_default_gate_zeroes_a_good_section():
+    # the gate is on by default for each reward, seen where its own section is good and another one is broken:
+    # a broken plan zeroes a perfect perception (and prediction); a broken perception zeroes a perfect plan
+    broken_plan = PERFECT.replace("]]</answer_planning>", "]</answer_planning>")
+    cols = columns(1)
+    for R in (PerceptionReward, PredictionReward):
+        assert R()([broken_plan], **cols) == [0.0]
+        assert R(format_gate=False)([broken_plan], **cols) == [1.0]
+    broken_perception = PERFECT.replace("}]</answer_perception>", "}</answer_perception>")
+    assert PlanningReward()([broken_perception], **cols) == [0.0]
 
 
 def test_an_unparsable_completion_does_not_end_the_batch():
@@ -415,6 +446,15 @@ def test_pdms_reward_column_errors_and_waypoint_count():
     # 7 waypoints where the future has 8: a format failure, 0, never scored
     assert reward([text], source=["navsim"], metric_ref=["c1"], future=[NAVSIM_FUTURE]) == [0.0]
     assert reward.scorer.calls == []
+
+
+def test_pdms_reward_bad_arguments():
+    # the messages name the argument and the value given
+    with pytest.raises(ValueError, match=r"^version must be 'v1' or 'v2', got 'v3'$"):
+        PdmsReward(version="v3")
+    with pytest.raises(ValueError, match=r"^processes must be >= 1, got 0$"):
+        PdmsReward(processes=0)
+    assert PdmsReward(processes=1).processes == 1
 
 
 def test_pdms_reward_close_stops_the_pool():
