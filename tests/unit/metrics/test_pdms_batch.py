@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import pytest
 from typer.testing import CliRunner
@@ -75,7 +76,8 @@ def test_errors_name_file_line_and_field(files, tmp_path):
     bad.write_text(json.dumps({"token": "nope", "poses": straight(5)}) + "\n")
     with pytest.raises(ValueError, match=r"bad\.jsonl:1: token 'nope' is not in"):
         score_files(c, bad, progress=False)
-    for poses in ([[0, 0, 0]] * 7, "8 x [x, y, heading]"):  # 7 poses; not a list at all
+    # 7 poses; not a list at all; a null (a NaN as to_json_line writes it), which needs the float64 conversion
+    for poses in ([[0, 0, 0]] * 7, "8 x [x, y, heading]", [[0, 0, None]] + [[0, 0, 0]] * 7):
         bad.write_text(json.dumps({"token": "rand0", "poses": poses}) + "\n")
         with pytest.raises(ValueError, match=r"bad\.jsonl:1: poses: expected 8 x \[x, y, heading\] finite numbers"):
             score_files(c, bad, progress=False)
@@ -99,6 +101,7 @@ def test_defaults_and_the_human_filter_in_process(tmp_path, capsys, monkeypatch)
     assert {k: row[k] for k in pdms.KEYS["v1"]} == pytest.approx(pdms.score(case, poses, "v1"))
     err = capsys.readouterr().err
     assert "PDMS v1: 100%" in err and "1/1" in err  # the bar: version, total
+    assert re.search(r"[0-9.]+(traj/s|s/traj)\]", err)  # and its unit, trajectories
     (row,) = score_files(c, t, "v2", human_penalty_filter=True, progress=False)
     expected = pdms.score(case, poses, "v2", human_penalty_filter=True)
     assert row["dac"] == 1.0 and {k: row[k] for k in pdms.KEYS["v2"]} == pytest.approx(expected)
@@ -139,6 +142,7 @@ def test_score_trajectories_defaults_pool_and_folder(files, tmp_path, monkeypatc
             pools.append({"workers": workers, "closed": False})
 
         def map(self, fn, tasks):
+            pools[-1]["tasks"] = len(tasks)
             return [fn({}, t) for t in tasks]
 
         def close(self):
@@ -152,7 +156,7 @@ def test_score_trajectories_defaults_pool_and_folder(files, tmp_path, monkeypatc
         assert {k: row[k] for k in pdms.KEYS["v1"]} == pytest.approx(expected) and "ec" not in row
     assert pools == []
     assert pdms_batch.score_trajectories(c, trajs[:2], workers=2, progress=False) == rows
-    assert pools == [{"workers": 2, "closed": True}]
+    assert pools == [{"workers": 2, "closed": True, "tasks": 1}]  # the pool scored the one token's group
     pdms_batch.score_trajectories(c, trajs[:1])
     assert "PDMS v1: 100%" in capsys.readouterr().err  # a progress bar by default
     with pytest.raises(ValueError, match=r"^trajectories:1: token 'nope' is not in "):
