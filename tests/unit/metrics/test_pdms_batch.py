@@ -59,6 +59,7 @@ def test_cli_writes_one_line_per_trajectory(files, tmp_path):
     for row, traj in zip(rows, trajs, strict=True):
         expected = pdms.score(by_token[traj["token"]], traj["poses"], "v2", human_penalty_filter=True)
         assert {k: row[k] for k in pdms.KEYS["v2"]} == pytest.approx(expected)
+        assert set(row) == {"id", "token", *pdms.KEYS["v2"]}  # the copied keys and the scores, not the poses
 
 
 def test_extended_comfort_needs_one_trajectory_per_token(files, tmp_path):
