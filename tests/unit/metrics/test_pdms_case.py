@@ -113,7 +113,11 @@ CHECK_MESSAGES = [
     (("route_lane_ids",), "L0", "route_lane_ids: expected a list, got str"),
     (("route_lane_ids", 1), 7, "route_lane_ids[1]: expected a non-empty string, got 7"),
     (("centerline",), [[0.0, 0.0, 0.0]], "centerline: expected at least 2 entries, got 1"),
+    (("objects",), {}, "objects: expected a list, got dict"),
+    (("objects", 0), "a", "objects[0]: expected an object, got str"),
+    (("objects",), [obj("a", 20, -1.75)] * 2, "objects[1].track_token: duplicate 'a'"),
     (("objects", 0, "track_token"), "", "objects[0].track_token: expected a non-empty string, got ''"),
+    (("objects", 0, "length"), "4.5", "objects[0].length: expected a finite number, got '4.5'"),
     (
         ("objects", 0, "type"),
         "CAR",
@@ -128,6 +132,8 @@ CHECK_MESSAGES = [
     (("objects", 0, "states", 1, 0), 1.5, "objects[0].states[1][0]: " + STEP_RULE + "got 1.5"),  # fractional
     (("objects", 0, "states", 0, 0), -1, "objects[0].states[0][0]: " + STEP_RULE + "got -1"),  # before t0
     (("objects", 0, "states", 0, 0), 51, "objects[0].states[0][0]: " + STEP_RULE + "got 51"),  # after 5 s
+    (("red_lights",), {}, "red_lights: expected a list, got dict"),
+    (("red_lights",), ["C0"], "red_lights[0]: expected an object, got str"),
     (("red_lights",), [{"lane_connector_id": "C0"}], "red_lights[0]: missing key(s) ['steps']"),
     (("red_lights",), [{"lane_connector_id": "", "steps": [1]}], "red_lights[0].lane_connector_id: " + NON_EMPTY),
     (("red_lights",), [{"lane_connector_id": "C0", "steps": 3}], "red_lights[0].steps: expected a list, got int"),
@@ -137,6 +143,8 @@ CHECK_MESSAGES = [
     (("red_lights",), [{"lane_connector_id": "C0", "steps": [51]}], RED_STEP + "51"),
     (("pdm_reference",), [[0, 0, 0]] * 7, "pdm_reference: expected 8 rows, got 7"),
     (("pdm_reference",), [[0, 0, 0]] * 9, "pdm_reference: expected 8 rows, got 9"),
+    (("pdm_reference",), [], "pdm_reference: expected 8 rows, got 0"),  # the row count, not a minimum length
+    (("human_trajectory",), [[0, 0, 0]] * 7, "human_trajectory: expected 8 rows, got 7"),
     (("human_trajectory", 3), [1.0, float("nan"), 0.0], "human_trajectory[3][1]: expected a finite number, got nan"),
     (("human_trajectory", 3), [1.0, "0", 0.0], "human_trajectory[3][1]: expected a finite number, got '0'"),
     (("past_human",), [], "past_human: expected at least 1 entries, got 0"),
