@@ -176,8 +176,9 @@ HELD_OUT = ("format", "perception", "prediction", "planning")
 
 
 def _point_name(data) -> str:
-    """The run's DVC experiment (tag ``p3.dvc_experiment``); for runs made before that tag, the point's name
-    rebuilt from the weights and beta the run logged (the names :func:`sweep_points` gives)."""
+    """The run's DVC experiment (tag ``p3.dvc_experiment``); for runs made before that tag, a name built from the
+    weights and beta the run logged (``w1-2-2-5-beta0``: not a :func:`sweep_points` name, which the run cannot
+    tell)."""
     if data.tags.get("p3.dvc_experiment"):
         return data.tags["p3.dvc_experiment"]
     w = "-".join(f"{float(data.params.get(f'rewards.weights.{c}', 'nan')):g}" for c in COMPONENTS)
