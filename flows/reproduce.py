@@ -10,9 +10,19 @@ per-sample values of every reported metric) and its GRPO curve are copied under 
 ``reports/reproduction/{summary.json,summary.md,*.png}`` are generated from those runs
 (:mod:`autodrive_p3.evaluation.reproduction`), and the README's results block from them.
 
+``--lanes N`` runs N seeds at once (one per core: each point is one CPU-bound process), in N workspaces: the repo
+root and N-1 local clones of its HEAD under ``.dvc/tmp/repro-lanes/`` that share its DVC cache and its MLflow
+store. A seed's points stay in one lane, one after the other: an ablation point finds its world, data and SFT
+through that workspace's ``dvc.lock`` (DVC's run cache cannot restore them: every stage has a ``persist`` output,
+which DVC never run-caches), so a free lane takes the next seed, not the next point. A lane's finished experiment
+is fetched into the root's git, so ``dvc exp list`` there shows every point. The clones run the committed code, so
+with more than one lane the flow refuses uncommitted changes outside the files the points write themselves
+(``dvc.lock`` files, ``reports/``).
+
 Run::
 
     python -m flows.reproduce --seeds 0 1 2            # the demo (README "Results"); about the 2-hour budget
+    python -m flows.reproduce --seeds 0 1 2 --lanes 2  # two seeds at once (2 cores)
     python -m flows.reproduce --seeds 0 --profile infra/profiles/smoke.yaml --variants planning_only
     python -m flows.reproduce --summarize-only         # regenerate the report from <out>/runs
     python -m flows.reproduce --dry-run                # print the dvc commands
@@ -28,14 +38,22 @@ import os
 import shutil
 import subprocess
 import sys
+import threading
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 
 from prefect import flow, get_run_logger, task
+from prefect.task_runners import ThreadPoolTaskRunner
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 ABLATIONS = ("planning_only", "no_kl", "group4", "no_history", "image_only")  # paper Tables 4 and 5
 EXPERIMENT = "autodrive-p3-reproduction"
 P3_MODELS = ("sft", "grpo/p3", "constant_velocity", "ego_mlp", "gt")
+LANES_DIR = Path(".dvc/tmp/repro-lanes")  # the extra workspaces of --lanes (git ignores .dvc/tmp)
+# What a point writes into tracked files itself (dvc.lock files, metrics and curves under reports/): uncommitted
+# changes there do not make the lanes' clones of HEAD differ from the root.
+POINT_WRITES = ("dvc.lock", "reports/")
 
 
 def experiment_args(profile: Path, seed: int, variant: str, experiment: str = EXPERIMENT) -> list[str]:
@@ -89,8 +107,10 @@ def _env() -> dict[str, str]:
     return {**RUN_ENV, **os.environ, "PATH": str(Path(sys.executable).parent) + (os.pathsep + path if path else "")}
 
 
-def _run(cmd: list[str], root: Path, check: bool = True) -> subprocess.CompletedProcess:
-    proc = subprocess.run(cmd, cwd=root, capture_output=True, text=True, env=_env())
+def _run(
+    cmd: list[str], root: Path, check: bool = True, env: dict[str, str] | None = None
+) -> subprocess.CompletedProcess:
+    proc = subprocess.run(cmd, cwd=root, capture_output=True, text=True, env={**_env(), **(env or {})})
     if check and proc.returncode != 0:
         raise RuntimeError(
             f"{' '.join(cmd)} failed ({proc.returncode}):\n{proc.stdout[-2000:]}\n{proc.stderr[-4000:]}"
@@ -104,19 +124,92 @@ def _params(root: Path) -> dict:
     return read_yaml((root / "params.yaml").read_text())
 
 
+def uncommitted_inputs(root: Path) -> list[str]:
+    """Tracked paths with uncommitted changes that a clone of HEAD would not have, outside :data:`POINT_WRITES`."""
+    out = _run(["git", "status", "--porcelain", "--untracked-files=no"], root).stdout
+    paths = [line[3:].split(" -> ")[-1].strip('"') for line in out.splitlines() if line.strip()]
+    return [p for p in paths if not (p.endswith(POINT_WRITES[0]) or p.startswith(POINT_WRITES[1]))]
+
+
+def prepare_lanes(root: Path, n: int) -> list[Path]:
+    """The workspaces of ``n`` points at once: ``root``, then ``n - 1`` clones of its HEAD sharing its DVC cache.
+
+    A clone is made once under :data:`LANES_DIR` and moved to the root's HEAD on every call (its DVC outputs and
+    uncached checkpoints stay, so a lane resumes an interrupted point of the same commit).
+    """
+    if n < 1:
+        raise ValueError(f"--lanes must be at least 1, got {n}")
+    if n == 1:
+        return [root]
+    dirty = uncommitted_inputs(root)
+    if dirty:
+        raise RuntimeError(
+            "--lanes > 1 runs the other lanes on a clone of HEAD, which would not have these uncommitted changes "
+            "(commit or stash them first): " + ", ".join(dirty)
+        )
+    head = _run(["git", "rev-parse", "HEAD"], root).stdout.strip()
+    cache = _run([sys.executable, "-m", "dvc", "cache", "dir"], root).stdout.strip()
+    lanes = [root]
+    for k in range(1, n):
+        lane = root / LANES_DIR / f"lane{k}"
+        if not (lane / ".git").is_dir():
+            shutil.rmtree(lane, ignore_errors=True)
+            lane.parent.mkdir(parents=True, exist_ok=True)
+            _run(["git", "clone", "--quiet", "--no-checkout", str(root), str(lane)], root)
+        _run(["git", "fetch", "--quiet", str(root), head], lane)
+        _run(["git", "checkout", "--quiet", "--force", "--detach", head], lane)
+        _run([sys.executable, "-m", "dvc", "config", "--local", "cache.dir", cache], lane)
+        lanes.append(lane)
+    return lanes
+
+
+_BUSY: set[Path] = set()
+_LANE_FREED = threading.Condition()
+
+
+@contextmanager
+def _free_lane(lanes: Sequence[Path]) -> Iterator[Path]:
+    """The first lane no other point holds (waiting for one), held until the block ends."""
+    with _LANE_FREED:
+        _LANE_FREED.wait_for(lambda: any(x not in _BUSY for x in lanes))
+        lane = next(x for x in lanes if x not in _BUSY)
+        _BUSY.add(lane)
+    try:
+        yield lane
+    finally:
+        with _LANE_FREED:
+            _BUSY.discard(lane)
+            _LANE_FREED.notify_all()
+
+
+def _fetch_experiment(lane: Path, root: Path, name: str) -> None:
+    """The experiment ``name`` of a lane's clone, as a ref of the root's git (``dvc exp list`` there shows it)."""
+    refs = _run(["git", "for-each-ref", "--format=%(refname)", "refs/exps"], lane).stdout.split()
+    for ref in refs:
+        if ref.endswith("/" + name) and not ref.startswith("refs/exps/exec/"):
+            _run(["git", "fetch", "--quiet", str(lane), f"+{ref}:{ref}"], root)
+
+
 @task(retries=1, retry_delay_seconds=10, task_run_name="repro-s{seed}-{variant}")
-def run_point(profile: Path, seed: int, variant: str, out: Path, root: Path = REPO_ROOT) -> Path:
-    """One DVC experiment, then its outputs copied to ``out/runs/seed<seed>/<variant>``; params.yaml restored."""
+def run_point(
+    profile: Path, seed: int, variant: str, out: Path, root: Path = REPO_ROOT, lane: Path | None = None
+) -> Path:
+    """One DVC experiment in ``lane`` (default: ``root``), then its outputs copied to
+    ``out/runs/seed<seed>/<variant>``; the lane's params.yaml restored."""
     from autodrive_p3.evaluation.reproduction import collect_run
+    from flows.sweep import point_env
 
     logger = get_run_logger()
     args = experiment_args(profile, seed, variant)
-    _run([sys.executable, "-m", "dvc", "exp", "remove", args[3]], root, check=False)  # a rerun replaces its point
-    logger.info("dvc %s", " ".join(args))
+    lane = lane or root
+    # every lane logs into the root's MLflow store (a relative sqlite URI would mean one store per lane)
+    env = {"MLFLOW_TRACKING_URI": point_env(root)["MLFLOW_TRACKING_URI"]}
+    _run([sys.executable, "-m", "dvc", "exp", "remove", args[3]], lane, check=False)  # a rerun replaces it
+    logger.info("dvc %s (in %s)", " ".join(args), lane)
     try:
-        _run([sys.executable, "-m", "dvc", *args], root)
-        p = _params(root)  # the point's params, as DVC applied them
-        reports, data = root / p["common"]["reports_dir"], root / p["common"]["data_dir"]
+        _run([sys.executable, "-m", "dvc", *args], lane, env=env)
+        p = _params(lane)  # the point's params, as DVC applied them
+        reports, data = lane / p["common"]["reports_dir"], lane / p["common"]["data_dir"]
         dest = out / "runs" / f"seed{seed}" / variant
         shutil.rmtree(dest, ignore_errors=True)
         dest.mkdir(parents=True)
@@ -129,9 +222,20 @@ def run_point(profile: Path, seed: int, variant: str, out: Path, root: Path = RE
         if (reports / "sft" / "metrics.json").is_file():
             shutil.copy(reports / "sft" / "metrics.json", dest / "sft_metrics.json")
         (dest / "params.json").write_text(json.dumps(p, indent=1))
+        if lane != root:
+            _fetch_experiment(lane, root, args[3])
     finally:
-        _run(["git", "checkout", "--", "params.yaml"], root)  # the next point starts from the committed params
+        _run(["git", "checkout", "--", "params.yaml"], lane)  # its next point starts from the committed params
     return dest
+
+
+@task(task_run_name="repro-s{seed}")
+def run_seed(
+    profile: Path, seed: int, variants: Sequence[str], out: Path, root: Path, lanes: Sequence[Path]
+) -> list[Path]:
+    """A seed's p3 point, then its ablation points, in the first free lane."""
+    with _free_lane(lanes) as lane:
+        return [run_point(profile, seed, v, out, root, lane) for v in ("p3", *variants)]
 
 
 @flow(name="autodrive-p3-reproduce", log_prints=True)
@@ -142,8 +246,11 @@ def reproduce(
     out: str = "reports/reproduction",
     root: str | None = None,
     summarize_only: bool = False,
+    lanes: int = 1,
 ) -> dict:
-    """Every seed's p3 point, then its ablation points; then the summary. Returns summary.json's content."""
+    """Every seed's p3 point, then its ablation points, ``lanes`` seeds at once; then the summary. Returns
+    summary.json's content. :func:`reproduce_in_lanes` gives the task runner one worker per lane, so the seeds start
+    in the order given."""
     from autodrive_p3.evaluation.report_reproduction import readme_block, update_readme, write_report
 
     root_path = Path(root) if root else REPO_ROOT
@@ -152,9 +259,14 @@ def reproduce(
         dirty = _run(["git", "status", "--porcelain", "--", "params.yaml"], root_path).stdout.strip()
         if dirty:
             raise RuntimeError("params.yaml has uncommitted changes; commit or stash them first (they would leak)")
-        for seed in seeds:
-            for variant in ("p3", *variants):
-                run_point(root_path / profile, seed, variant, out_path, root_path)
+        workspaces = prepare_lanes(root_path, lanes)
+        futures = [
+            run_seed.submit(root_path / profile, s, list(variants), out_path, root_path, workspaces) for s in seeds
+        ]
+        for future in futures:
+            future.wait()  # every point ends (or fails) before the flow does
+        for future in futures:
+            future.result()  # raises the first failed point's error
     command = "python -m flows.reproduce --seeds " + " ".join(str(x) for x in seeds)
     if list(variants) != list(ABLATIONS):
         command += " --variants " + " ".join(variants)
@@ -166,6 +278,11 @@ def reproduce(
     return summary
 
 
+def reproduce_in_lanes(lanes: int = 1, **kwargs) -> dict:
+    """:func:`reproduce` with one task-runner worker per lane (``lanes`` seeds at once)."""
+    return reproduce.with_options(task_runner=ThreadPoolTaskRunner(max_workers=lanes))(lanes=lanes, **kwargs)
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
@@ -174,13 +291,16 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--out", default="reports/reproduction")
     ap.add_argument("--summarize-only", action="store_true")
     ap.add_argument("--dry-run", action="store_true")
+    ap.add_argument("--lanes", type=int, default=1, help="points run at once, one per core (workspaces: see above)")
     a = ap.parse_args(argv)
     if a.dry_run:
         for seed in a.seeds:
             for variant in ("p3", *a.variants):
                 print("dvc", " ".join(experiment_args(REPO_ROOT / a.profile, seed, variant)))
         return
-    reproduce(a.seeds, a.variants, a.profile, a.out, summarize_only=a.summarize_only)
+    reproduce_in_lanes(
+        a.lanes, seeds=a.seeds, variants=a.variants, profile=a.profile, out=a.out, summarize_only=a.summarize_only
+    )
 
 
 if __name__ == "__main__":
