@@ -367,8 +367,8 @@ class GRPOConfig:
             raise ValueError("collapse_drop must be in (0, 1] and collapse_kl > 0")
         if self.variant not in self.variants:
             raise ValueError(f"variant {self.variant!r} is not one of variants {sorted(self.variants)}")
-        if set(self.ablations) - set(self.variants) or self.variant in self.ablations:
-            raise ValueError(f"ablations must name variants other than {self.variant!r}, got {list(self.ablations)}")
+        if set(self.ablations) - set(self.variants):
+            raise ValueError(f"ablations must name variants of grpo.variants, got {list(self.ablations)}")
         for name, v in self.variants.items():
             v = v or {}
             if not isinstance(v, dict) or set(v) - set(GRPO_VARIANT_KEYS):
@@ -757,6 +757,11 @@ class Params:
         unknown = [a for a in self.ablations.run if a not in self.grpo.ablations]
         if unknown:
             raise ValueError(f"ablations.run: {unknown[0]!r} is not one of grpo.ablations {list(self.grpo.ablations)}")
+        if self.grpo.variant in self.ablations.run:  # the root grpo stage and grpo@<variant> would share an output
+            raise ValueError(
+                f"ablations.run: {self.grpo.variant!r} is grpo.variant, which the root grpo stage trains "
+                "(DVC refuses two stages with one output); leave it out of ablations.run"
+            )
 
 
 # --------------------------------------------------------------------------------------------------------------------

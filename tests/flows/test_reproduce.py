@@ -43,6 +43,23 @@ def test_each_point_sets_seed_variant_and_what_it_evaluates():
     assert set(ABLATIONS) <= set(load_params(ROOT / "params.yaml").grpo.variants)
 
 
+@pytest.mark.parametrize("variant", ("p3", *ABLATIONS))
+def test_every_points_params_load(tmp_path, variant):
+    """What `dvc exp run -S ...` writes for a point must pass the stages' own params checks (a planning_only point
+    once failed every stage: grpo.variant was refused while the paper's list grpo.ablations named it)."""
+    params = yaml.safe_load((ROOT / "params.yaml").read_text())
+    args = experiment_args(ROOT / "infra/profiles/demo.yaml", 0, variant)
+    for key, _, value in (args[i + 1].partition("=") for i, x in enumerate(args) if x == "-S"):
+        *path, last = key.split(".")
+        node = params
+        for part in path:
+            node = node.setdefault(part, {})
+        node[last] = yaml.safe_load(value)
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
+    loaded = load_params(tmp_path / "params.yaml")
+    assert loaded.grpo.variant == variant and loaded.common.seed == 0
+
+
 def test_an_ablation_point_leaves_its_variant_out_of_the_declared_ablations(tmp_path, monkeypatch):
     """The root grpo stage trains no_kl: ablations/dvc.yaml's foreach must not declare models/grpo/no_kl too."""
     import flows.reproduce

@@ -49,6 +49,9 @@ def test_every_params_section_has_a_dataclass(params_dict):
         (lambda d: d["adaptive"].update(think_fraction=-0.1), "think_fraction must be in"),  # a share
         (lambda d: d["adaptive"]["grpo"].update(reward_weights=[1]), "grpo.reward_weights is set by the stage"),
         (lambda d: d["evaluate"].update(modes=["slow"]), "evaluate.modes[0]: expected one of"),  # a typo
+        (lambda d: d["grpo"].update(ablations=["no_such"]), "ablations must name variants of grpo.variants"),
+        # the root grpo stage and ablations/dvc.yaml's grpo@no_kl would both write models/grpo/no_kl
+        (lambda d: (d["grpo"].update(variant="no_kl"), d["ablations"].update(run=["no_kl"])), "is grpo.variant"),
     ],
 )
 def test_bad_params_raise_naming_file_and_key(tmp_path, params_dict, mutate, message):
