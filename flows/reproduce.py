@@ -132,10 +132,10 @@ def uncommitted_inputs(root: Path) -> list[str]:
 
 
 def prepare_lanes(root: Path, n: int) -> list[Path]:
-    """The workspaces of ``n`` points at once: ``root``, then ``n - 1`` clones of its HEAD sharing its DVC cache.
+    """The workspaces of ``n`` seeds at once: ``root``, then ``n - 1`` clones of its HEAD sharing its DVC cache.
 
-    A clone is made once under :data:`LANES_DIR` and moved to the root's HEAD on every call (its DVC outputs and
-    uncached checkpoints stay, so a lane resumes an interrupted point of the same commit).
+    A clone is made once under :data:`LANES_DIR` and moved to the root's HEAD on every call; its untracked files
+    (DVC outputs, uncached checkpoints, which the stages' resume checks against their params) stay.
     """
     if n < 1:
         raise ValueError(f"--lanes must be at least 1, got {n}")

@@ -171,6 +171,7 @@ def test_a_lanes_experiment_is_fetched_into_the_root(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1800)  # two whole smoke graphs one after the other (600 s ran out on a loaded machine)
 def test_reproduce_smoke_writes_the_report_from_real_experiments(tmp_path):
     repo = tmp_path / "repo"
     repo.mkdir()
