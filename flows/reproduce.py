@@ -60,14 +60,18 @@ def experiment_args(profile: Path, seed: int, variant: str, experiment: str = EX
     """``dvc exp run`` arguments of one point: the profile's overrides, the seed, the variant and what to evaluate.
 
     >>> a = experiment_args(REPO_ROOT / "infra/profiles/demo.yaml", 1, "no_kl")
-    >>> a[:3], a[-4:]
+    >>> a[:3], a[-6:-2]
     (['exp', 'run', '-n'], ['-S', 'grpo.variant=no_kl', '-S', 'evaluate.models=[grpo/no_kl]'])
+    >>> a[-1]
+    'closed_loop.policies=[expert,constant_velocity,ego_mlp,grpo/no_kl]'
 
     """
     from autodrive_p3.config import read_yaml
-    from autodrive_p3.profiles import load_profile, overrides
+    from autodrive_p3.profiles import load_profile, merge, overrides
 
-    sets = overrides(load_profile(profile, REPO_ROOT / "params.yaml"))
+    profile_values = load_profile(profile, REPO_ROOT / "params.yaml")
+    sets = overrides(profile_values)
+    params = merge(read_yaml((REPO_ROOT / "params.yaml").read_text()), profile_values)
     models = P3_MODELS if variant == "p3" else (f"grpo/{variant}",)
     sets += [
         f"common.seed={seed}",
@@ -75,7 +79,13 @@ def experiment_args(profile: Path, seed: int, variant: str, experiment: str = EX
         f"grpo.variant={variant}",
         "evaluate.models=[" + ",".join(models) + "]",
     ]
-    declared = (read_yaml((REPO_ROOT / "params.yaml").read_text()).get("ablations") or {}).get("run") or []
+    drives = list((params.get("closed_loop") or {}).get("policies") or [])
+    if variant != "p3" and "grpo/p3" in drives:
+        # closed_loop drives the root grpo stage's model (it depends on models/grpo/<grpo.variant>), here the
+        # variant's; grpo/p3 is not in this point's workspace (closed_loop failed: "grpo/p3: not a model folder")
+        drives = [f"grpo/{variant}" if d == "grpo/p3" else d for d in drives]
+        sets.append("closed_loop.policies=[" + ",".join(drives) + "]")
+    declared = (params.get("ablations") or {}).get("run") or []
     if variant in declared:
         # The root grpo stage trains the variant here, so ablations/dvc.yaml must not declare the same output
         # (DVC refuses overlapping outputs): its foreach list leaves the variant out for this point.

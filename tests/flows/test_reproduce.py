@@ -35,7 +35,10 @@ def test_each_point_sets_seed_variant_and_what_it_evaluates():
     assert "common.seed=2" in sets and "grpo.variant=p3" in sets and "build_data.val_fraction=0.1" in sets
     assert sets[-1] == "evaluate.models=[sft,grpo/p3,constant_velocity,ego_mlp,gt]"  # after the profile's own
     ablation = experiment_args(ROOT / "infra/profiles/demo.yaml", 0, "no_kl")
-    assert ablation[-1] == "evaluate.models=[grpo/no_kl]"
+    assert ablation[-3] == "evaluate.models=[grpo/no_kl]"
+    # the closed loop drives the model the point's root grpo stage trains (no grpo/p3 folder at an ablation point)
+    assert ablation[-1] == "closed_loop.policies=[expert,constant_velocity,ego_mlp,grpo/no_kl]"
+    assert not [x for x in p3 if x.startswith("closed_loop.")]
     # ablations/dvc.yaml declares no stage by default (ablations.run: []): nothing to leave out
     assert not [x for x in ablation if x.startswith(("ablations.run=", "grpo.ablations="))]
     # the paper's Tables 4 and 5, each a variant that params.yaml defines
@@ -58,6 +61,7 @@ def test_every_points_params_load(tmp_path, variant):
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
     loaded = load_params(tmp_path / "params.yaml")
     assert loaded.grpo.variant == variant and loaded.common.seed == 0
+    assert f"grpo/{variant}" in loaded.closed_loop.policies  # what the point's closed_loop stage drives
 
 
 def test_an_ablation_point_leaves_its_variant_out_of_the_declared_ablations(tmp_path, monkeypatch):
