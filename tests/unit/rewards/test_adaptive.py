@@ -10,6 +10,7 @@ from trl.trainer.utils import get_callable_name
 from autodrive_p3.answer import P3Answer, render
 from autodrive_p3.config import RewardsConfig, RewardWeightsConfig
 from autodrive_p3.rewards import AdaptiveReward, ThinksReward, adaptive_bonus, build_rewards
+from autodrive_p3.rewards.adaptive import normalized_total
 
 F, D, X = False, True, None  # a fast answer, a detailed one, an unparsable one
 EPS = 1e-9
@@ -112,3 +113,56 @@ def test_the_sample_id_column_is_required():
     del cols["sample_id"]
     with pytest.raises(KeyError, match="needs the dataset column 'sample_id'"):
         AdaptiveReward(funcs, weights, 0.05)([text()], **cols)
+
+
+def test_means_not_sums():
+    # two fast answers at 0.25 (f = 0.25, their sum times their count would be 1.0) and a detailed one at 1.0:
+    # reasoning gains 0.75 > 0.25, so the detailed answer wins
+    assert adaptive_bonus([0.25, 0.25, 1.0], [F, F, D], ["s"] * 3, M) == [0.0, 0.0, 1.0]
+
+
+def _fixed(*values):
+    """A reward term that returns ``values`` whatever the completions (None: it does not apply)."""
+    return lambda completions, **columns: list(values)
+
+
+def test_normalized_total():
+    # weights 1 and 3: completion 0 gets both terms, 1 only the first, 2 none
+    funcs = [_fixed(1.0, 0.5, None), _fixed(0.0, None, None)]
+    assert normalized_total(funcs, [1.0, 3.0], ["a", "b", "c"]) == [0.25, 0.5, 0.0]  # (1*1 + 3*0) / 4; 0.5 / 1
+    assert normalized_total(funcs, [2.0, 2.0], ["a", "b", "c"]) == [0.5, 0.5, 0.0]
+    with pytest.raises(ValueError, match=r"^2 rewards but 1 weights$"):
+        normalized_total(funcs, [1.0], ["a", "b", "c"])
+
+
+def test_margin_bounds_and_messages():
+    funcs, weights = p3()
+    assert AdaptiveReward(funcs, weights, 0.0).margin == 0.0  # both ends allowed
+    assert AdaptiveReward(funcs, weights, 1.0).margin == 1.0
+    with pytest.raises(ValueError, match=r"^margin must be in \[0, 1\] \(a normalized reward\), got -0.1$"):
+        AdaptiveReward(funcs, weights, -0.1)
+    n = len(funcs)
+    with pytest.raises(ValueError, match=rf"^{n} rewards but {n - 1} weights$"):
+        AdaptiveReward(funcs, weights[:-1], 0.1)
+    with pytest.raises(ValueError, match=r"^margin must be >= 0, got -0.1$"):
+        adaptive_bonus([0.1], [F], ["a"], -0.1)
+
+
+def test_names_and_reprs():
+    funcs, weights = p3()
+    assert get_callable_name(ThinksReward()) == "thinks"
+    assert repr(ThinksReward()) == "ThinksReward()"
+    assert repr(AdaptiveReward(funcs, weights, 0.05)) == f"AdaptiveReward({len(funcs)} terms, margin=0.05)"
+
+
+def test_the_future_column_sets_the_waypoint_count():
+    # a detailed answer with one waypoint: unparsable against a 6-step future, a detailed answer without the column
+    funcs, weights = p3()
+    short = render(P3Answer("", (), "", (), "keep lane", ((0.0, 2.0),)))
+    assert ThinksReward()([short], **columns(["a"])) == [0.0]
+    without = {k: v for k, v in columns(["a"]).items() if k != "future"}
+    assert ThinksReward()([short], **without) == [1.0]
+    # no future column: the adaptive term parses without a count too (the planning reward then has no target, so the
+    # fixed terms below stand in for the P3 rewards)
+    reward = AdaptiveReward([_fixed(1.0, 0.0)], [1.0], 0.05)
+    assert reward([short, text(0.0)], **without | {"sample_id": ["a", "a"]}) == [1.0, 0.0]
