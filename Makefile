@@ -42,7 +42,8 @@ TEST_WORKERS ?= 2
 test: setup
 	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder
 
-# The multi-seed demo study (docs/demo.md): `make reproduce`, or e.g. `make reproduce SEEDS=0 ARGS="--variants no_kl"`.
+# The multi-seed demo study (docs/demo.md): `make reproduce`, or e.g. `make reproduce SEEDS=0 ARGS="--variants no_kl"`,
+# `make reproduce ARGS="--lanes 2"` (two seeds at once, one per core).
 SEEDS ?= 0 1 2
 reproduce: setup
 	$(BIN)/python -m flows.reproduce --seeds $(SEEDS) $(ARGS)
