@@ -25,11 +25,12 @@ export PATH := $(CURDIR)/$(BIN):$(PATH)
 
 setup: $(STAMP)
 
-# Re-installs only when the lock or the project metadata changes.
+# Re-installs only when the lock or the project metadata changes. --no-cache-dir: the venv alone is ~7 GB (torch's
+# CUDA wheels); pip's cache would hold a second copy of the downloads, and a CI machine once ran out of disk here.
 $(STAMP): requirements/lock.txt pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
-	$(BIN)/python -m pip install -q --upgrade "pip>=25" setuptools wheel
-	$(BIN)/python -m pip install -q -c requirements/lock.txt -e ".[dev]"
+	$(BIN)/python -m pip install -q --no-cache-dir --upgrade "pip>=25" setuptools wheel
+	$(BIN)/python -m pip install -q --no-cache-dir -c requirements/lock.txt -e ".[dev]"
 	touch $(STAMP)
 
 repro: setup
