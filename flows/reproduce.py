@@ -60,10 +60,8 @@ def experiment_args(profile: Path, seed: int, variant: str, experiment: str = EX
     """``dvc exp run`` arguments of one point: the profile's overrides, the seed, the variant and what to evaluate.
 
     >>> a = experiment_args(REPO_ROOT / "infra/profiles/demo.yaml", 1, "no_kl")
-    >>> a[:3], a[-6:-2]
+    >>> a[:3], a[-4:]
     (['exp', 'run', '-n'], ['-S', 'grpo.variant=no_kl', '-S', 'evaluate.models=[grpo/no_kl]'])
-    >>> a[-1]
-    'closed_loop.policies=[expert,constant_velocity,ego_mlp,grpo/no_kl]'
 
     """
     from autodrive_p3.config import read_yaml
@@ -79,12 +77,6 @@ def experiment_args(profile: Path, seed: int, variant: str, experiment: str = EX
         f"grpo.variant={variant}",
         "evaluate.models=[" + ",".join(models) + "]",
     ]
-    drives = list((params.get("closed_loop") or {}).get("policies") or [])
-    if variant != "p3" and "grpo/p3" in drives:
-        # closed_loop drives the root grpo stage's model (it depends on models/grpo/<grpo.variant>), here the
-        # variant's; grpo/p3 is not in this point's workspace (closed_loop failed: "grpo/p3: not a model folder")
-        drives = [f"grpo/{variant}" if d == "grpo/p3" else d for d in drives]
-        sets.append("closed_loop.policies=[" + ",".join(drives) + "]")
     declared = (params.get("ablations") or {}).get("run") or []
     if variant in declared:
         # The root grpo stage trains the variant here, so ablations/dvc.yaml must not declare the same output

@@ -39,7 +39,7 @@ grpo:
     save_steps: 6
     learning_rate: 1.0e-4
 evaluate:
-  models: [sft, grpo/p3, constant_velocity, ego_mlp, gt]
+  models: [sft, grpo, constant_velocity, ego_mlp, gt]
 distill:
   modes: []              # no distillation in the multi-seed study (P3-09: its 2-hour budget; the variants
                           #   without history or video have no full-prompt teacher)

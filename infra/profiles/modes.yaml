@@ -13,4 +13,4 @@ adaptive:
   train: true             # the adaptive mode, warm-started from the detailed SFT model
 evaluate:
   # base left out: untrained, it writes to the detailed budget on every prompt (its row is the default graph's)
-  models: [sft, grpo/p3, distill/fast, distill/detailed, adaptive, constant_velocity, ego_mlp, gt]
+  models: [sft, grpo, distill/fast, distill/detailed, adaptive, constant_velocity, ego_mlp, gt]

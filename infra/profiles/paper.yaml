@@ -11,7 +11,7 @@ build_data:                # real datasets, symlinked into the repo (DVC deps mu
     train: trainval
     test: test
 evaluate:
-  models: [base, sft, grpo/p3, distill/fast, distill/detailed, adaptive, constant_velocity, ego_mlp, gt]
+  models: [base, sft, grpo, distill/fast, distill/detailed, adaptive, constant_velocity, ego_mlp, gt]
   modes: [fast, detailed, adaptive]  # adaptive: models/adaptive (the adaptive stage), scored in its own mode only
   navsim_cases: real/navsim/metric_cases  # p3-metric-case/1 JSONL made from the navsim metric cache (metrics/navsim_adapter.py)
 model:

@@ -705,7 +705,7 @@ class ClosedLoopConfig:
     seed: int = 1_000_003  # scenario seed; must differ from common.seed (the world every split is drawn from)
     episodes: int = 4  # held-out scenarios, scene indices 0..episodes-1 of the NAVSIM-style world
     duration_s: float = 10.0  # policy control time per episode (after the 1.5 s history warm-up)
-    policies: tuple[str, ...] = ("expert", "constant_velocity", "ego_mlp", "grpo/p3")
+    policies: tuple[str, ...] = ("expert", "constant_velocity", "ego_mlp", "grpo")  # grpo: grpo/<grpo.variant>
     command_mix: dict[str, float] = dataclasses.field(
         default_factory=lambda: {"left": 0.25, "right": 0.25, "stop": 0.25, "straight": 0.25}
     )
@@ -754,6 +754,16 @@ class Params:
     # Stage sections are added here as stages land; params.yaml and this class must agree key for key.
 
     def __post_init__(self) -> None:
+        # ``grpo`` in evaluate.models / closed_loop.policies is the grpo stage's model, grpo/<grpo.variant>: the
+        # folder both stages depend on (dvc.yaml), so `dvc exp run -S grpo.variant=no_kl` evaluates and drives
+        # grpo/no_kl with no other override. Resolved here, so every reader sees the folder's name.
+        trained = f"grpo/{self.grpo.variant}"
+        for section, field in (("evaluate", "models"), ("closed_loop", "policies")):
+            cfg = getattr(self, section)
+            names = tuple(trained if n == "grpo" else n for n in getattr(cfg, field))
+            if len(set(names)) != len(names):
+                raise ValueError(f"{section}.{field}: 'grpo' is {trained}, which the list also names: {list(names)}")
+            object.__setattr__(self, section, dataclasses.replace(cfg, **{field: names}))
         unknown = [a for a in self.ablations.run if a not in self.grpo.ablations]
         if unknown:
             raise ValueError(f"ablations.run: {unknown[0]!r} is not one of grpo.ablations {list(self.grpo.ablations)}")

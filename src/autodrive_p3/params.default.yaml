@@ -150,7 +150,7 @@ sft:
     dataloader_num_workers: 0
 
 evaluate:
-  models: [base, sft, grpo/p3, distill/fast, constant_velocity, ego_mlp, gt]  # folders under models_dir (grpo/<grpo.variant>, distill/<mode>, adaptive), or the baselines
+  models: [base, sft, grpo, distill/fast, constant_velocity, ego_mlp, gt]  # folders under models_dir (grpo = grpo/<grpo.variant>, distill/<mode>, adaptive), or the baselines
   benchmarks: [nuscenes, navsim]
   modes: [fast, detailed, adaptive]  # each model folder is scored in those of these modes it was trained for (p3_mode.json);
                           #   the untrained base in its neighbours' modes; reports/evaluate/runtime.md per mode
@@ -377,7 +377,7 @@ closed_loop:              # the policy drives in the reactive synthetic world (s
   seed: 1000003           # scenario seed: must differ from common.seed (every training / test split is drawn from it)
   episodes: 4             # held-out NAVSIM-style scenes 0..episodes-1 of that seed (one per intention at 4)
   duration_s: 10.0        # policy control per episode, after a 1.5 s warm-up by the world's driver (4-frame history)
-  policies: [expert, constant_velocity, ego_mlp, grpo/p3]  # expert = the world's own driver; baselines; model folders
+  policies: [expert, constant_velocity, ego_mlp, grpo]  # expert = the world's own driver; baselines; model folders (grpo = grpo/<grpo.variant>)
   command_mix: {left: 0.25, right: 0.25, stop: 0.25, straight: 0.25}  # intentions of the scenes (turns, lights, queues, crossings)
   gifs: 1                 # episodes per policy written as GIFs (camera + BEV with the plan)
   penalties:              # driving score = route completion x prod(penalty ** count) (CARLA leaderboard values)

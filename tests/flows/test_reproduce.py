@@ -35,10 +35,9 @@ def test_each_point_sets_seed_variant_and_what_it_evaluates():
     assert "common.seed=2" in sets and "grpo.variant=p3" in sets and "build_data.val_fraction=0.1" in sets
     assert sets[-1] == "evaluate.models=[sft,grpo/p3,constant_velocity,ego_mlp,gt]"  # after the profile's own
     ablation = experiment_args(ROOT / "infra/profiles/demo.yaml", 0, "no_kl")
-    assert ablation[-3] == "evaluate.models=[grpo/no_kl]"
-    # the closed loop drives the model the point's root grpo stage trains (no grpo/p3 folder at an ablation point)
-    assert ablation[-1] == "closed_loop.policies=[expert,constant_velocity,ego_mlp,grpo/no_kl]"
-    assert not [x for x in p3 if x.startswith("closed_loop.")]
+    assert ablation[-1] == "evaluate.models=[grpo/no_kl]"
+    # closed_loop.policies names `grpo` (grpo/<grpo.variant>): the variant alone moves what the closed loop drives
+    assert not [x for x in p3 + ablation if x.startswith("closed_loop.")]
     # ablations/dvc.yaml declares no stage by default (ablations.run: []): nothing to leave out
     assert not [x for x in ablation if x.startswith(("ablations.run=", "grpo.ablations="))]
     # the paper's Tables 4 and 5, each a variant that params.yaml defines

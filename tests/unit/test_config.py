@@ -52,6 +52,9 @@ def test_every_params_section_has_a_dataclass(params_dict):
         (lambda d: d["grpo"].update(ablations=["no_such"]), "ablations must name variants of grpo.variants"),
         # the root grpo stage and ablations/dvc.yaml's grpo@no_kl would both write models/grpo/no_kl
         (lambda d: (d["grpo"].update(variant="no_kl"), d["ablations"].update(run=["no_kl"])), "is grpo.variant"),
+        # `grpo` stands for grpo/<grpo.variant>: naming that folder as well would evaluate one model twice
+        (lambda d: d["evaluate"]["models"].append("grpo/p3"), "evaluate.models: 'grpo' is grpo/p3, which the list"),
+        (lambda d: d["closed_loop"]["policies"].append("grpo/p3"), "closed_loop.policies: 'grpo' is grpo/p3"),
     ],
 )
 def test_bad_params_raise_naming_file_and_key(tmp_path, params_dict, mutate, message):
@@ -61,6 +64,17 @@ def test_bad_params_raise_naming_file_and_key(tmp_path, params_dict, mutate, mes
         load_params(path)
     assert str(path) in str(e.value)
     assert message in str(e.value)
+
+
+@pytest.mark.parametrize("variant", ["p3", "no_kl"])
+def test_grpo_names_the_model_the_grpo_stage_trains(tmp_path, params_dict, variant):
+    """evaluate and closed_loop depend on models/grpo/${grpo.variant} (dvc.yaml): `-S grpo.variant=no_kl` alone must
+    move what they score (they once kept naming grpo/p3: "grpo/p3: not a model folder")."""
+    params_dict["grpo"]["variant"] = variant
+    params = load_params(_write(tmp_path, params_dict))
+    assert f"grpo/{variant}" in params.evaluate.models and "grpo" not in params.evaluate.models
+    assert params.closed_loop.policies[-1] == f"grpo/{variant}"
+    assert params.evaluate.models.index(f"grpo/{variant}") == params_dict["evaluate"]["models"].index("grpo")
 
 
 def test_missing_and_malformed_files(tmp_path):
