@@ -44,6 +44,7 @@ from trl.trainer.utils import RepeatSampler
 
 from autodrive_p3.config import Params
 from autodrive_p3.data.prompts import messages, video_kwargs
+from autodrive_p3.policy.shared_clips import share_repeated_clips
 from autodrive_p3.training.resume import ExactResumeMixin
 from autodrive_p3.training.settings import process_group_settings
 
@@ -111,6 +112,10 @@ class VideoGRPOTrainer(ExactResumeMixin, trl.GRPOTrainer):
         self.kl_probe_model = None
         if kl_probe is not None and self.beta == 0.0:
             self.kl_probe_model = self._frozen_reference(kl_probe)
+        # a group's completions share one clip: each vision-tower call encodes it once (policy/shared_clips.py)
+        for m in (self.model, self.ref_model, self.kl_probe_model):
+            if m is not None:
+                share_repeated_clips(m)
         self._video_token_id = self.model.config.video_token_id
         self._clips: list[tuple[tuple[str, ...], tuple[int, int]]] | None = None  # the batch's clips, row order
         self._video: dict[str, torch.Tensor] | None = None  # clip tensors of the forwards in flight

@@ -101,6 +101,19 @@ def test_vision_tower_runs_with_gradients_in_a_training_step(tiny_dir, rows, tmp
     assert any(not torch.equal(p, after[n]) for n, p in vision_before.items())  # and the step updated it
 
 
+@pytest.mark.parametrize("variant", ["p3", "no_kl"])
+def test_each_tower_call_encodes_a_groups_clip_once(tiny_dir, rows, tmp_path, variant):
+    """4 completions per step, 2 prompts x group 2: every tower call of the rollout, the reference (or the no_kl
+    probe) and the policy forward encodes 2 clips, not 4 (policy/shared_clips.py)."""
+    tr = make_trainer(tiny_dir, rows, tmp_path, variant=variant, max_steps=1)
+    clips, patches = [], 3 * 18 * 32  # patches of one 6-frame 448x252 clip
+    for m in (tr.model, tr.ref_model, tr.kl_probe_model):
+        if m is not None:
+            m.model.visual.patch_embed.register_forward_hook(lambda mod, x, out: clips.append(x[0].shape[0] / patches))
+    tr.train()
+    assert len(clips) >= 3 and set(clips) == {2.0}
+
+
 def test_clip_changes_the_policy_log_probs(tiny_dir, rows, tmp_path):
     # Same tokens with and without the clip's pixels: log-probs differ only if the pixels reach the forward.
     tr = make_trainer(tiny_dir, rows, tmp_path)
