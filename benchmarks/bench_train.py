@@ -10,7 +10,7 @@ infra/profiles/demo.yaml)`` then run this in that workspace, or pass ``--profile
   and loss (log-prob forwards of policy / reference, backward, optimiser), for ``grpo.max_train_samples``-style
   prompts x ``num_generations``. Goal (P3-09) on 2 cores: 8 prompts x group 8 in at most 10 s.
 
-Run:  python benchmarks/bench_train.py [--profile infra/profiles/demo.yaml] [--steps 2] [--threads N]
+Run:  python benchmarks/bench_train.py [--profile infra/profiles/demo.yaml] [--steps 2] [--threads N] [--unshared]
 """
 
 from __future__ import annotations
@@ -159,14 +159,31 @@ def main() -> None:
     ap.add_argument("--prompts", type=int, default=8)
     ap.add_argument("--sft-batches", type=int, default=4)
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: leave torch's default)")
+    ap.add_argument(
+        "--unshared", action="store_true",
+        help="also time the GRPO step with every copy of a group's clip encoded (policy/shared_clips.py patched "
+        "out): prints both and their ratio",
+    )  # fmt: skip
     a = ap.parse_args()
     if a.threads:
         torch.set_num_threads(a.threads)
     params = with_profile(a.params, a.profile)
     out = {"torch_threads": float(torch.get_num_threads())}
     out.update(bench_sft(params, a.sft_batches))
+    if a.unshared:
+        import autodrive_p3.training.grpo as grpo
+
+        shipped, grpo.share_repeated_clips = grpo.share_repeated_clips, lambda model: model
+        try:
+            unshared = bench_grpo(params, a.steps, a.prompts)
+        finally:
+            grpo.share_repeated_clips = shipped
+        out.update({k.replace("grpo/", "grpo_unshared/"): v for k, v in unshared.items() if k.endswith("s_per_step")})
     out.update(bench_grpo(params, a.steps, a.prompts))
     print(json.dumps({k: round(v, 3) for k, v in out.items()}, indent=1))
+    if a.unshared:
+        ratio = out["grpo_unshared/s_per_step"] / out["grpo/s_per_step"]
+        print(f"GRPO step, every clip copy encoded / each clip once: {ratio:.2f}x")
     print(
         f"GRPO step ({a.prompts} prompts x group {int(out['grpo/group'])}): "
         f"{out['grpo/s_per_step']:.1f} s (goal <= 10 s)"
