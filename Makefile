@@ -81,9 +81,6 @@ MUTANTS ?= *
 MUTATE_TIMEOUT ?= 28m
 MUTATE_CHILDREN ?= 2
 MUTATE_FRESH ?=
-# pyarrow's jemalloc background thread (pyarrow comes in with trl) in the process mutmut forks each mutant from left
-# children hung on a futex in pdms_batch's real 2-process pool test, each until mutmut's timeout (docs/mutation.md)
-mutate: export JE_ARROW_MALLOC_CONF ?= background_thread:false
 mutate: setup
 	@# mutmut copies src/ and tests/ into mutants/ once, then re-mutates only the files of its scope: drop stale
 	@# plain copies (no .meta beside: not mutated; params.default.yaml too) and tests/, so that it copies them again
