@@ -46,6 +46,26 @@ def repo_root() -> Path:
     return REPO_ROOT
 
 
+@pytest.fixture(autouse=True, scope="session")
+def _tqdm_lock_of_this_process():
+    """Under mutmut, tqdm's write lock is this process's own, not a semaphore shared with its siblings.
+
+    tqdm's default lock holds a multiprocessing RLock (a process-shared semaphore) made at the first bar. mutmut
+    forks every mutant's test process from one parent that has drawn bars, so all children share that semaphore: a
+    child killed inside a bar (mutmut's timeout) leaves it taken, and every later child that opens a bar
+    (``pdms_batch.score_trajectories``) waited on it for good (gdb: ``_multiprocessing_SemLock_acquire``); a fresh
+    whole-scope run 2026-12-18 ended 20 score_trajectories mutants in a row as timeouts. Outside mutmut nothing
+    changes.
+    """
+    if os.environ.get("MUTANT_UNDER_TEST"):
+        import threading
+
+        from tqdm import tqdm
+
+        tqdm.set_lock(threading.RLock())
+    yield
+
+
 @pytest.fixture(autouse=True)
 def _fresh_scorer_caches():
     """Under mutmut (``MUTANT_UNDER_TEST`` set) every test starts with the parser's and scorers' caches empty.
