@@ -14,17 +14,11 @@ Run (the runs of docs/demo.md "A longer KL study"):
 from __future__ import annotations
 
 import argparse
-import csv
 from pathlib import Path
 
 import numpy as np
 
-from autodrive_p3.evaluation.report_reproduction import plot_curves
-
-
-def read_curve(path: Path) -> list[dict[str, float]]:
-    with path.open() as f:
-        return [{k: float(v) for k, v in row.items() if v != ""} for row in csv.DictReader(f)]
+from autodrive_p3.evaluation.report_reproduction import plot_curves, read_curve
 
 
 def windows(rows: list[dict[str, float]], key: str, width: int) -> list[tuple[int, int, float]]:

@@ -198,6 +198,7 @@ def run_point(
 ) -> Path:
     """One DVC experiment in ``lane`` (default: ``root``), then its outputs copied to
     ``out/runs/seed<seed>/<variant>``; the lane's params.yaml restored."""
+    from autodrive_p3.config import load_params
     from autodrive_p3.evaluation.reproduction import collect_run
     from flows.sweep import point_env
 
@@ -216,7 +217,7 @@ def run_point(
         shutil.rmtree(dest, ignore_errors=True)
         dest.mkdir(parents=True)
         shutil.copy(reports / "evaluate" / "metrics.json", dest / "evaluate.json")
-        rows = collect_run(reports, data, p["evaluate"]["models"])
+        rows = collect_run(reports, data, load_params(lane / "params.yaml").evaluate.models)  # names resolved
         (dest / "per_sample.json").write_text(json.dumps(rows))
         for name in ("curve.csv", "metrics.json"):
             if (reports / "grpo" / variant / name).is_file():

@@ -15,6 +15,12 @@ from autodrive_p3.evaluation.reproduction import BENCH_METRICS, goals, summarize
 from autodrive_p3.tracking import write_metrics
 
 
+def read_curve(path: Path) -> list[dict[str, float]]:
+    """A GRPO ``curve.csv`` as rows of floats; an empty cell (a value not logged at that step) is left out."""
+    with path.open() as f:
+        return [{k: float(v) for k, v in r.items() if v != ""} for r in csv.DictReader(f)]
+
+
 def load_runs(out: Path, seeds: list[int] | None = None) -> tuple[dict, dict]:
     """``runs[seed][variant] = {"metrics", "rows"}`` and ``curves[variant][seed] = [curve rows]``."""
     runs: dict[int, dict[str, dict]] = {}
@@ -30,8 +36,7 @@ def load_runs(out: Path, seeds: list[int] | None = None) -> tuple[dict, dict]:
             }
             curve = vdir / "grpo_curve.csv"
             if curve.is_file():
-                with curve.open() as f:
-                    rows = [{k: float(v) for k, v in r.items() if v != ""} for r in csv.DictReader(f)]
+                rows = read_curve(curve)
                 grpo = vdir / "grpo_metrics.json"
                 if grpo.is_file():  # the held-out reward before (step 0) and after training ends the curve
                     m = json.loads(grpo.read_text())

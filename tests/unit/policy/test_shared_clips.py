@@ -61,7 +61,7 @@ def test_shared_encoding_equals_encoding_every_copy(model):
     assert torch.allclose(got.last_hidden_state, want.last_hidden_state, atol=1e-6)
 
 
-def test_the_tower_sees_each_distinct_clip_once(model, monkeypatch):
+def test_the_tower_sees_each_distinct_clip_once(model):
     m = copy.deepcopy(model)
     seen = []
     tower = m.model.visual
