@@ -35,6 +35,7 @@ from datasets import Dataset
 
 from autodrive_p3.atomic import atomic_path
 from autodrive_p3.config import Params, load_params, to_dict
+from autodrive_p3.launch import close_process_group
 from autodrive_p3.policy.trained_mode import resolve_mode
 from autodrive_p3.tracking import NullTracker, start_run, write_metrics
 from autodrive_p3.training.grpo import (
@@ -215,4 +216,7 @@ def main(params: Params, variant: str | None = None) -> dict[str, float]:
 
 
 if __name__ == "__main__":
-    main(load_params(), *sys.argv[1:2])
+    try:
+        main(load_params(), *sys.argv[1:2])
+    finally:
+        close_process_group()

@@ -25,6 +25,7 @@ from pathlib import Path
 from autodrive_p3.atomic import atomic_path
 from autodrive_p3.config import Params, load_params, to_dict
 from autodrive_p3.data.sources import read_split
+from autodrive_p3.launch import close_process_group
 from autodrive_p3.policy.model import load_policy
 from autodrive_p3.tracking import NullTracker, start_run, write_metrics
 from autodrive_p3.training.publish import publish_model
@@ -139,4 +140,7 @@ def main(params: Params) -> dict[str, float]:
 
 
 if __name__ == "__main__":
-    main(load_params())
+    try:
+        main(load_params())
+    finally:
+        close_process_group()

@@ -161,6 +161,17 @@ def run_nodes_here(cfg: LaunchConfig, module: str, args: Sequence[str]) -> int:
                 p.kill()
 
 
+def close_process_group() -> None:
+    """End the process group a multi-process launch opened (accelerate, DeepSpeed), if any, before the stage's
+    interpreter exits. Left to the interpreter's teardown, a rank can abort after its work is done ("terminate called
+    without an active exception", SIGABRT: seen once in three two-rank ZeRO-3 runs) and fail the launch. A plain
+    single process has no group: then this does nothing."""
+    import torch.distributed as dist
+
+    if dist.is_available() and dist.is_initialized():
+        dist.destroy_process_group()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     show = "--print" in argv
