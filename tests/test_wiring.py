@@ -75,6 +75,26 @@ def test_every_cmd_module_exists_and_has_main():
             assert src in body.get("deps", []), f"dvc.yaml stage {name}: its own source {src} is not in deps"
 
 
+def test_every_launched_stage_closes_its_process_group():
+    """A stage run through ``autodrive_p3.launch`` (it may be a multi-process launch) calls
+    ``close_process_group()`` in a ``finally`` around its entry point: a rank left to end its group at interpreter
+    teardown aborted once in three two-rank ZeRO-3 runs."""
+    launched = {
+        m.group(1)
+        for stage in _dvc_stages().values()
+        for body in _expand(stage)
+        if (m := re.search(r"python -m autodrive_p3\.launch (stages\.\w+)", body["cmd"]))
+    }
+    assert launched >= {"stages.sft", "stages.grpo"}
+    for module in sorted(launched):
+        tree = ast.parse((ROOT / (module.replace(".", "/") + ".py")).read_text())
+        entry = next(n for n in tree.body if isinstance(n, ast.If) and "__main__" in ast.unparse(n.test))
+        finals = [s for n in ast.walk(entry) if isinstance(n, ast.Try) for s in n.finalbody]
+        assert any("close_process_group()" in ast.unparse(s) for s in finals), (
+            f"{module}: its __main__ block does not call close_process_group() in a finally"
+        )
+
+
 def test_params_load_into_every_section():
     params = load_params(ROOT / "params.yaml")
     for f in dataclasses.fields(Params):

@@ -58,6 +58,21 @@ def _cell(x: dict | None) -> str:
     return f"{x['mean']:.3f} [{x['ci95'][0]:.3f}, {x['ci95'][1]:.3f}]"
 
 
+MOSTLY_UNPARSABLE = 0.5  # a policy whose mean unparsable rate is above this is flagged in summary.md and the README
+
+
+def mostly_unparsable(summary: dict) -> list[str]:
+    """One line per (policy, benchmark) whose answers mostly do not parse: its planning cells then score evaluation's
+    fallback (constant velocity, baselines.py) rather than the model's plans, and must not be read as plans."""
+    return [
+        f"`{policy}` on {bench}: {cell['mean']:.1%} of answers unparsable, so its planning cells are mostly the "
+        "constant-velocity fallback's, not its plans."
+        for policy, benches in summary["policies"].items()
+        for bench, metrics in benches.items()
+        if (cell := metrics.get("unparsable_rate")) and (cell["mean"] or 0.0) > MOSTLY_UNPARSABLE
+    ]
+
+
 def markdown(summary: dict, checks: list[dict], command: str) -> str:
     seeds = summary["seeds"]
     lines = [
@@ -70,7 +85,9 @@ def markdown(summary: dict, checks: list[dict], command: str) -> str:
     ]
     for policy, ran in summary.get("partial", {}).items():
         lines.append(f"- `{policy}` ran for seeds {ran} only (not run for the others): its cells are over those.")
-    if summary.get("partial"):
+    flagged = mostly_unparsable(summary)
+    lines += [f"- {x}" for x in flagged]
+    if summary.get("partial") or flagged:
         lines.append("")
     for bench, metrics in BENCH_METRICS.items():
         lines += [f"## {bench}", "", "| policy | " + " | ".join(metrics) + " |", "|---" * (len(metrics) + 1) + "|"]
@@ -157,6 +174,8 @@ def readme_block(summary: dict, command: str) -> str:
         ran = summary.get("partial", {}).get(policy)
         name = policy if ran is None else f"{policy} (seeds {ran} only)"
         lines.append(f"| {name} | " + " | ".join(_cell(benches.get(b, {}).get(m)) for b, m in cols) + " |")
+    flagged = mostly_unparsable(summary)
+    lines += ([""] if flagged else []) + [f"- {x}" for x in flagged]
     missed = [c["goal"] for c in summary.get("goals", []) if c["met"] is False]
     lines += ["", f"Goals missed: {len(missed)} of {len(summary.get('goals', []))}" + (": " if missed else "")]
     lines += [f"- {g}" for g in missed]

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from autodrive_p3.evaluation.report_reproduction import markdown, readme_block, write_report
+from autodrive_p3.evaluation.report_reproduction import markdown, mostly_unparsable, readme_block, write_report
 from autodrive_p3.evaluation.reproduction import goals, over_seeds, paired_bootstrap, summarize
 
 
@@ -100,6 +100,22 @@ def test_summary_refuses_a_core_policy_missing_from_a_seed_and_names_a_partial_a
     text = markdown(summary, [], "cmd")
     assert "`grpo/planning_only` ran for seeds [0, 1] only" in text
     assert "| grpo/planning_only (seeds [0, 1] only) |" in readme_block(summary, "cmd")
+
+
+def test_a_policy_whose_answers_mostly_do_not_parse_is_flagged():
+    """Its planning cells score the constant-velocity fallback: summary.md and the README say so, others are not
+    flagged (above the bound flagged, at it not)."""
+    runs = _runs()
+    for seed, rate in zip((0, 1, 2), (0.9, 1.0, 0.6), strict=True):  # mean 0.833 on nuScenes
+        runs[seed]["planning_only"]["metrics"]["grpo/planning_only"]["nuscenes"]["unparsable_rate"] = rate
+    summary = summarize(runs, n_boot=10)
+    line = "`grpo/planning_only` on nuscenes: 83.3% of answers unparsable"
+    assert line in markdown(summary, [], "cmd") and line in readme_block(summary, "cmd")
+    assert len(mostly_unparsable(summary)) == 1  # navsim and the other policies: not flagged
+    for seed in (0, 1, 2):
+        runs[seed]["planning_only"]["metrics"]["grpo/planning_only"]["nuscenes"]["unparsable_rate"] = 0.5
+    assert mostly_unparsable(summarize(runs, n_boot=10)) == []
+    assert "unparsable, so" not in markdown(summarize(_runs(), n_boot=10), [], "cmd")
 
 
 def test_goals_report_met_missed_and_not_measured():
