@@ -2,10 +2,11 @@
 
 For every seed, one DVC experiment runs the whole default graph under ``infra/profiles/demo.yaml`` with
 ``common.seed`` set (world, data split, model init and training all follow it) and ``grpo.variant: p3``; then one
-experiment per ablation (``grpo.variant: <name>``, evaluating ``grpo/<name>`` only): its world, data and SFT are
-the p3 experiment's, restored from the DVC cache, so only GRPO and evaluate run again. Every experiment logs into
-one MLflow experiment (``tracking.experiment``). After each, the run's evaluate outputs (aggregates and the
-per-sample values of every reported metric) and its GRPO curve are copied under ``<out>/runs/seed<k>/<variant>/``;
+experiment per ablation (``grpo.variant: <name>``, evaluating ``grpo/<name>`` only, the graph run up to evaluate):
+its world, data and SFT are the p3 experiment's, restored from the DVC cache, so only GRPO and evaluate run again.
+Every experiment logs into one MLflow experiment (``tracking.experiment``). After each, the run's evaluate outputs
+(aggregates and the per-sample values of every reported metric) and its GRPO curve are copied under
+``<out>/runs/seed<k>/<variant>/``;
 ``params.yaml`` is restored from git so no point inherits the previous one's overrides. At the end
 ``reports/reproduction/{summary.json,summary.md,*.png}`` are generated from those runs
 (:mod:`autodrive_p3.evaluation.reproduction`), and the README's results block from them.
@@ -50,6 +51,9 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 ABLATIONS = ("planning_only", "no_kl", "group4", "no_history", "image_only")  # paper Tables 4 and 5
 EXPERIMENT = "autodrive-p3-reproduction"
 P3_MODELS = ("sft", "grpo/p3", "constant_velocity", "ego_mlp", "gt")
+# An ablation point's dvc target: its GRPO and evaluate (and what they need). The stages after evaluate (closed_loop,
+# register, report) feed nothing the summary reads; closed_loop alone took 46-60 s of each ablation point.
+ABLATION_TARGET = "evaluate"
 LANES_DIR = Path(".dvc/tmp/repro-lanes")  # the extra workspaces of --lanes (git ignores .dvc/tmp)
 # What a point writes into tracked files itself (dvc.lock files, metrics and curves under reports/): uncommitted
 # changes there do not make the lanes' clones of HEAD differ from the root.
@@ -59,9 +63,11 @@ POINT_WRITES = ("dvc.lock", "reports/")
 def experiment_args(profile: Path, seed: int, variant: str, experiment: str = EXPERIMENT) -> list[str]:
     """``dvc exp run`` arguments of one point: the profile's overrides, the seed, the variant and what to evaluate.
 
+    An ablation point runs the graph up to ``evaluate`` only (:data:`ABLATION_TARGET`).
+
     >>> a = experiment_args(REPO_ROOT / "infra/profiles/demo.yaml", 1, "no_kl")
-    >>> a[:3], a[-4:]
-    (['exp', 'run', '-n'], ['-S', 'grpo.variant=no_kl', '-S', 'evaluate.models=[grpo/no_kl]'])
+    >>> a[:3], a[-5:]
+    (['exp', 'run', '-n'], ['-S', 'grpo.variant=no_kl', '-S', 'evaluate.models=[grpo/no_kl]', 'evaluate'])
 
     """
     from autodrive_p3.config import read_yaml
@@ -82,7 +88,8 @@ def experiment_args(profile: Path, seed: int, variant: str, experiment: str = EX
         # The root grpo stage trains the variant here, so ablations/dvc.yaml must not declare the same output
         # (DVC refuses overlapping outputs): its foreach list leaves the variant out for this point.
         sets.append("ablations.run=[" + ",".join(a for a in declared if a != variant) + "]")
-    return ["exp", "run", "-n", f"repro-s{seed}-{variant}", *[x for s in sets for x in ("-S", s)]]
+    target = [] if variant == "p3" else [ABLATION_TARGET]
+    return ["exp", "run", "-n", f"repro-s{seed}-{variant}", *[x for s in sets for x in ("-S", s)], *target]
 
 
 # What the Makefile exports, for a flow started without make: thread caps (on 2 cores torch's OpenMP threads spin

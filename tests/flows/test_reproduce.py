@@ -34,8 +34,9 @@ def test_each_point_sets_seed_variant_and_what_it_evaluates():
     sets = [p3[i + 1] for i, x in enumerate(p3) if x == "-S"]
     assert "common.seed=2" in sets and "grpo.variant=p3" in sets and "build_data.val_fraction=0.1" in sets
     assert sets[-1] == "evaluate.models=[sft,grpo/p3,constant_velocity,ego_mlp,gt]"  # after the profile's own
+    assert p3[-1] == sets[-1]  # the whole graph: no target
     ablation = experiment_args(ROOT / "infra/profiles/demo.yaml", 0, "no_kl")
-    assert ablation[-1] == "evaluate.models=[grpo/no_kl]"
+    assert ablation[-2:] == ["evaluate.models=[grpo/no_kl]", "evaluate"]  # up to evaluate: no closed loop, registry
     # closed_loop.policies names `grpo` (grpo/<grpo.variant>): the variant alone moves what the closed loop drives
     assert not [x for x in p3 + ablation if x.startswith("closed_loop.")]
     # ablations/dvc.yaml declares no stage by default (ablations.run: []): nothing to leave out
@@ -72,7 +73,7 @@ def test_an_ablation_point_leaves_its_variant_out_of_the_declared_ablations(tmp_
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
     monkeypatch.setattr(flows.reproduce, "REPO_ROOT", tmp_path)
     ablation = experiment_args(ROOT / "infra/profiles/demo.yaml", 0, "no_kl")
-    assert ablation[-1] == "ablations.run=[group4]"
+    assert ablation[-2:] == ["ablations.run=[group4]", "evaluate"]
 
 
 def test_the_stages_run_on_this_interpreter_and_thread_cap_without_make(tmp_path, monkeypatch):
