@@ -170,7 +170,16 @@ def main(params: Params, variant: str | None = None) -> dict[str, float]:
             before = _held_out(trainer, "before", first)
         if main_process:
             before_file.write_text(json.dumps(before))
-        after = _held_out(trainer, "after")
+        # "after": a held-out evaluation of the final weights. When the trainer's own schedule evaluated at the last
+        # step (eval_strategy: steps, max_steps a multiple of eval_steps), that one is those weights' measurement;
+        # a second pass would cost as much again (~30 s of each demo GRPO run) for another sampling of it.
+        evals = [e for e in log_history(trainer) if "eval_reward" in e]
+        final = (
+            evals[-1]
+            if evals and trainer.state.global_step > 0 and evals[-1]["step"] == trainer.state.global_step
+            else None
+        )
+        after = _held_out(trainer, "after", final)
         # The whole curve: the trainer state restored from the checkpoint holds the steps before the resume.
         rows, detector = [], CollapseDetector(cfg.collapse_kl, cfg.collapse_drop)  # replayed over the whole run
         history = log_history(trainer)
@@ -178,9 +187,10 @@ def main(params: Params, variant: str | None = None) -> dict[str, float]:
             row = curve_row(entry, [f.__name__ for f in funcs])
             if "reward/total" in row:
                 rows.append({"step": entry["step"], **row, "collapsed": float(detector.update(entry["step"], row))})
-        # Held-out rewards measured during training (eval_strategy: steps); the first (step 0, "before") and the last
-        # ("after", logged once training ended) are the metrics' before/* and after/*, not curve points.
-        evals = [e for e in history if "eval_reward" in e][:-1]
+        # Held-out rewards measured during training (eval_strategy: steps) are curve points; the step-0 one
+        # ("before") and a separate final pass ("after", logged once training ended) are only before/* and after/*.
+        evals = [e for e in history if "eval_reward" in e]
+        evals = evals if final is not None else evals[:-1]
         by_step = {r["step"]: r for r in rows}
         for e in evals:
             if e["step"] > 0:

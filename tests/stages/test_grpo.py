@@ -77,6 +77,33 @@ def test_no_kl_variant_runs_without_a_reference(workdir):
     assert (written["collapsed"], written["collapse_step"]) == (m["collapsed"], m["collapse_step"])
 
 
+@pytest.mark.parametrize(("eval_steps", "passes"), [(1, 3), (2, 2), (3, 2)])  # max_steps 2
+def test_an_evaluation_at_the_last_step_is_the_after(workdir, monkeypatch, eval_steps, passes):
+    """The held-out evaluations are before (step 0), the trainer's own (every eval_steps and at its last step),
+    and after; the trainer's evaluation of the final weights is the after: no second pass of the same weights."""
+    from transformers import Trainer
+
+    from stages.grpo import main
+
+    root, params = workdir
+    trainer_cfg = {**params.grpo.trainer, "eval_strategy": "steps", "eval_steps": eval_steps}
+    params = dataclasses.replace(params, grpo=dataclasses.replace(params.grpo, trainer=trainer_cfg))
+    calls = []
+    evaluate = Trainer.evaluate
+
+    def counted(self, *args, **kwargs):
+        calls.append(self.state.global_step)
+        return evaluate(self, *args, **kwargs)
+
+    monkeypatch.setattr(Trainer, "evaluate", counted)
+    m = main(params)
+    assert len(calls) == passes  # before, then the schedule's: at 1 and 2 / at 2 / at 2 (the trainer's last step)
+    rows = list(csv.DictReader((root / "reports/grpo/p3/curve.csv").open()))
+    held = [int(r["step"]) for r in rows if r.get("heldout/reward")]
+    assert held == sorted({*range(eval_steps, 3, eval_steps), 2})  # every scheduled evaluation is a curve point
+    assert m["after/reward"] == float(rows[-1]["heldout/reward"])
+
+
 @pytest.mark.parametrize(
     ("bad", "key"),
     [({"betaa": 0.1}, "betaa"), ({"learning_rate": -1e-6}, "learning_rate"), ({"max_steps": -6}, "max_steps")],
