@@ -9,11 +9,15 @@ Run from a workspace that holds ``data/p3`` and a base model, e.g.
     python benchmarks/bench_text_warmup.py --model models/base --steps 1000 --mix 0.5
 Prints one line per evaluation: step, mean loss of the last 50 steps, seconds, and per benchmark
 ``parse`` / ``l2`` (mean over waypoints, m; unparsable answers planned by constant velocity) / ``cv_l2`` / ``perc``.
+With ``--history-dropout F`` that share of the train samples loses its history (``sft.history_dropout``) and every
+evaluation also answers the held-out samples without theirs (``<benchmark>/no_history``: the no_history ablation's
+prompt).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import random
 import time
 
@@ -27,7 +31,8 @@ from autodrive_p3.data.sources import read_split
 from autodrive_p3.evaluation.baselines import constant_velocity
 from autodrive_p3.metrics.scores import perception_score
 from autodrive_p3.policy.model import load_policy
-from autodrive_p3.training.sft import text_warmup
+from autodrive_p3.policy.tiny import fourier_number_embeddings
+from autodrive_p3.training.sft import text_warmup, with_history_dropout
 from autodrive_p3.types import HORIZON
 
 
@@ -57,11 +62,15 @@ def answer(model, proc, samples, max_new: int) -> list[str]:
     return tok.batch_decode(out[:, batch.input_ids.shape[1] :], skip_special_tokens=True)
 
 
-def evaluate(model, proc, val, max_new: int) -> dict:
+def evaluate(model, proc, val, max_new: int, no_history: bool = False) -> dict:
     model.eval()
     res = {}
-    for src in ("nuscenes", "navsim"):
-        vs = [s for s in val if s.source == src]
+    benchmarks = [(src, src, val) for src in ("nuscenes", "navsim")]
+    if no_history:
+        bare = [dataclasses.replace(s, history=()) for s in val]
+        benchmarks += [(f"{src}/no_history", src, bare) for src in ("nuscenes", "navsim")]
+    for name, src, samples in benchmarks:
+        vs = [s for s in samples if s.source == src]
         rows = []
         for i in range(0, len(vs), 8):
             chunk = vs[i : i + 8]
@@ -74,7 +83,7 @@ def evaluate(model, proc, val, max_new: int) -> dict:
                 l2, cv_l2 = np.linalg.norm(plan - gt, axis=-1).mean(), np.linalg.norm(cv - gt, axis=-1).mean()
                 rows.append((a.ok, l2, cv_l2, perc))
         r = np.asarray(rows, dtype=float)
-        res[src] = {k: round(float(v), 3) for k, v in zip(("parse", "l2", "cv_l2", "perc"), r.mean(0), strict=True)}
+        res[name] = {k: round(float(v), 3) for k, v in zip(("parse", "l2", "cv_l2", "perc"), r.mean(0), strict=True)}
     model.train()
     return res
 
@@ -95,6 +104,11 @@ def main() -> None:
     ap.add_argument(
         "--decimals", type=int, default=2, help="decimals of every metre figure in prompts and answers (lever study)"
     )
+    ap.add_argument(
+        "--number-scale", type=float, default=0.0, help="> 0: Fourier number-token embeddings at this scale (lever)"
+    )
+    ap.add_argument("--seed", type=int, default=0, help="the warm-up's seed (batch order, synthetic motions)")
+    ap.add_argument("--history-dropout", type=float, default=0.0, help="sft.history_dropout (the no_history lever)")
     a = ap.parse_args()
     if a.decimals != 2:  # the lever of docs/demo.md: the renderers' default precision, for this process only
         import autodrive_p3.answer as answer_module
@@ -102,8 +116,11 @@ def main() -> None:
         answer_module.round_number.__defaults__ = (a.decimals,)
         answer_module.points_text.__defaults__ = (a.decimals,)
     train, val = held_out(a.data, a.held_out)
+    train = with_history_dropout(train, a.history_dropout, seed=a.seed)  # the stage's rule (its seed: common.seed)
     print(f"train {len(train)} held-out {len(val)}", flush=True)
     model, proc = load_policy(a.model)
+    if a.number_scale > 0:
+        print(f"fourier number embeddings: {fourier_number_embeddings(model, proc.tokenizer, a.number_scale)} tokens")
     cfg = TextWarmupConfig(steps=a.steps, batch_size=a.batch, learning_rate=a.lr, ego_motion_fraction=a.mix)
     losses: list[float] = []
     t0 = time.perf_counter()
@@ -111,11 +128,11 @@ def main() -> None:
     def on_step(step: int, row: dict[str, float]) -> None:  # the stage's own warm-up, evaluated as it goes
         losses.append(row["loss"])
         if step % a.eval_every == 0 or step == a.steps:
-            res = evaluate(model, proc, val, a.max_new_tokens)
+            res = evaluate(model, proc, val, a.max_new_tokens, no_history=a.history_dropout > 0)
             print(f"step {step} loss {np.mean(losses[-50:]):.3f} t {time.perf_counter() - t0:.0f}s {res}", flush=True)
 
     rule = load_params(a.params).build_data.command
-    text_warmup(model, proc, train, cfg, "fast", seed=0, on_step=on_step, rule=rule)
+    text_warmup(model, proc, train, cfg, "fast", seed=a.seed, on_step=on_step, rule=rule)
     if a.save:
         model.save_pretrained(a.save)
         proc.save_pretrained(a.save)

@@ -31,7 +31,14 @@ from autodrive_p3.tracking import NullTracker, start_run, write_metrics
 from autodrive_p3.training.publish import publish_model
 from autodrive_p3.training.resume import fingerprint, log_history, resume_point, train_or_restore
 from autodrive_p3.training.settings import checked_args
-from autodrive_p3.training.sft import TrackerCallback, build_trainer, last_warmup_history, sft_args, text_warmup
+from autodrive_p3.training.sft import (
+    TrackerCallback,
+    build_trainer,
+    last_warmup_history,
+    sft_args,
+    text_warmup,
+    with_history_dropout,
+)
 
 
 def _mean(xs: list[float]) -> float:
@@ -50,6 +57,7 @@ def main(params: Params) -> dict[str, float]:
     ]
     if not samples:
         raise ValueError(f"no train samples for {list(cfg.sources)} in {common.data_dir}/p3 ({cfg.mode} mode)")
+    samples = with_history_dropout(samples, cfg.history_dropout, common.seed)  # the no_history ablation's prompt
     world = int(os.environ.get("WORLD_SIZE", "1"))
     # Every setting is checked before a checkpoint is deleted or a step trained.
     args = checked_args(
@@ -62,7 +70,12 @@ def main(params: Params) -> dict[str, float]:
     model, processor = load_policy(base)
     model.train()
     main_process = int(os.environ.get("RANK", "0")) == 0
-    extra = {"mode": cfg.mode, "seed": common.seed, "text_warmup": to_dict(cfg.text_warmup)}
+    extra = {
+        "mode": cfg.mode,
+        "seed": common.seed,
+        "text_warmup": to_dict(cfg.text_warmup),
+        "history_dropout": cfg.history_dropout,
+    }
     # The main process resets or checks the checkpoint folder first; the other ranks then find its fingerprint
     # (every rank at once raced: FileExistsError on models/sft-checkpoints under a two-machine launch).
     with args.main_process_first(local=False, desc="checkpoint folder"):

@@ -420,12 +420,15 @@ class SFTConfig:
     mode: Literal["fast", "detailed"]  # fast: labels only (samples.parquet); detailed: with CoT (cot.parquet)
     max_train_samples: int  # per source; 0 = the whole train split
     register: bool  # register the final model folder as a version of tracking.registered_model
+    history_dropout: float  # share of train samples shown without their history trajectory (training.sft)
     text_warmup: TextWarmupConfig
     trainer: dict[str, Any]
 
     def __post_init__(self) -> None:
         if not self.sources or any(s not in ("nuscenes", "navsim") for s in self.sources):
             raise ValueError(f"sources must be a non-empty subset of [nuscenes, navsim], got {list(self.sources)}")
+        if not 0.0 <= self.history_dropout < 1.0:
+            raise ValueError(f"history_dropout must be in [0, 1), got {self.history_dropout}")
         if self.max_train_samples < 0:
             raise ValueError("max_train_samples must be >= 0")
         for key in ("output_dir", "dataset_kwargs", "remove_unused_columns", "report_to", "seed"):

@@ -123,6 +123,9 @@ sft:
                           #   it): fast = labels only (samples.parquet); detailed = the P3-CoT (cot.parquet)
   max_train_samples: 0    # per source; 0 = the whole train split
   register: true          # register the final folder as a version of tracking.registered_model
+  history_dropout: 0.0    # share of train samples shown with an empty history ("[]"), the same ones in the warm-up
+                          #   and SFT (a seeded hash of the sample id); > 0 lets this one SFT serve GRPO's no_history
+                          #   ablation, whose prompts have none (demo: 0.1; docs/demo.md). 0 = the paper's prompts
   text_warmup:            # text-only LM steps on the train prompts (video left out) + answers before SFT, so the
     steps: 300            #   random tiny model learns the answer grammar (0 = off; paper profile: 0, Qwen writes JSON)
     batch_size: 8

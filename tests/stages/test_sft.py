@@ -10,6 +10,7 @@ import mlflow
 from autodrive_p3.policy.model import load_policy
 from autodrive_p3.policy.trained_mode import read_trained_mode
 from autodrive_p3.tracking import split_timings
+from autodrive_p3.training.sft import drops_history
 from stages import base_model, sft
 from tests.factories import tmp_params, write_fixture
 
@@ -58,3 +59,34 @@ def test_a_bad_setting_fails_before_the_checkpoints_are_touched(tmp_path, monkey
             sft.main(broken)  # no base model here: it fails before loading one, and before any warm-up
         assert ckpt.is_dir()  # the checkpoints survive
     assert not (tmp_path / "reports" / "sft" / "metrics.json").exists()
+
+
+def test_history_dropout_reaches_the_warmup_and_sft_alike(tmp_path, monkeypatch):
+    import pytest
+
+    params = tmp_params(tmp_path, monkeypatch)
+    warmup = dataclasses.replace(params.sft.text_warmup, steps=2, batch_size=4)
+    params = dataclasses.replace(params, sft=dataclasses.replace(params.sft, text_warmup=warmup, history_dropout=0.5))
+    write_fixture(tmp_path, n_train=3, n_test=1)
+    base_model.main(params)
+    seen = {}
+
+    class Stop(Exception):
+        pass
+
+    def warm(model, processor, samples, *args, **kwargs):
+        seen["warmup"] = samples
+        return []
+
+    def trainer(model, processor, samples, *args, **kwargs):
+        seen["sft"] = samples
+        raise Stop
+
+    monkeypatch.setattr(sft, "text_warmup", warm)
+    monkeypatch.setattr(sft, "build_trainer", trainer)
+    with pytest.raises(Stop):
+        sft.main(params)
+    assert seen["warmup"] == seen["sft"]
+    dropped = [drops_history(s.sample_id, 0.5, params.common.seed) for s in seen["sft"]]
+    assert any(dropped) and not all(dropped)
+    assert [s.history == () for s in seen["sft"]] == dropped

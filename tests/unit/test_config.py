@@ -47,6 +47,7 @@ def test_every_params_section_has_a_dataclass(params_dict):
         (lambda d: d.update(common=[1, 2]), "common: expected a mapping"),  # section of the wrong shape
         (lambda d: d["adaptive"].update(margin=1.5), "margin must be in [0, 1]"),  # a normalized reward
         (lambda d: d["adaptive"].update(think_fraction=-0.1), "think_fraction must be in"),  # a share
+        (lambda d: d["sft"].update(history_dropout=1.0), "history_dropout must be in [0, 1)"),  # no history at all
         (lambda d: d["adaptive"]["grpo"].update(reward_weights=[1]), "grpo.reward_weights is set by the stage"),
         (lambda d: d["evaluate"].update(modes=["slow"]), "evaluate.modes[0]: expected one of"),  # a typo
         (lambda d: d["grpo"].update(ablations=["no_such"]), "ablations must name variants of grpo.variants"),

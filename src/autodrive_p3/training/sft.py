@@ -18,10 +18,18 @@ trained (the params, the training sample ids, the base model's config); a rerun 
 from the last checkpoint with its weights loaded strictly, a changed one starts afresh. The warm-up checkpoints
 itself too (``warmup-<step>/`` beside the trainer's ``checkpoint-<step>/``: weights, AdamW state, both RNG states,
 the batch order and the loss history), so a run killed during the warm-up resumes it bit-identically.
+
+History dropout (``sft.history_dropout``): a share of the train samples is shown with an empty history trajectory,
+the prompt GRPO's no_history ablation trains and is evaluated on. Without it that ablation starts from an SFT model
+that never saw such a prompt, and the tiny model's answers to it did not parse (99-100 %, docs/demo.md). Which
+samples lose their history is a seeded hash of the sample id: the same ones in the warm-up's every pass and in SFT,
+on every rank and across resumes.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 import json
 import math
 import random
@@ -111,6 +119,23 @@ class P3Collator:
         if "mm_token_type_ids" in parts[0]:
             out["mm_token_type_ids"] = pad("mm_token_type_ids", 0)
         return out
+
+
+def drops_history(sample_id: str, fraction: float, seed: int) -> bool:
+    """Whether sample ``sample_id`` trains without its history: a seeded hash of the id below ``fraction``.
+
+    >>> drops_history("93b135d0", 0.0, 0), drops_history("93b135d0", 0.999, 0)
+    (False, True)
+    """
+    if fraction <= 0.0:
+        return False
+    digest = hashlib.sha256(f"{seed}:{sample_id}".encode()).digest()
+    return int.from_bytes(digest[:8], "big") / 2.0**64 < fraction
+
+
+def with_history_dropout(samples: list[Sample], fraction: float, seed: int) -> list[Sample]:
+    """``samples`` with the history emptied where :func:`drops_history` says so (the order and ids unchanged)."""
+    return [dataclasses.replace(s, history=()) if drops_history(s.sample_id, fraction, seed) else s for s in samples]
 
 
 def text_example(processor, sample: Sample, mode: Mode) -> tuple[list[int], list[int]]:

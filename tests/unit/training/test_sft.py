@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 import torch
 from transformers import TrainerCallback
@@ -16,8 +18,10 @@ from autodrive_p3.training.sft import (
     IGNORE,
     P3Collator,
     build_trainer,
+    drops_history,
     text_example,
     text_warmup,
+    with_history_dropout,
 )
 from tests.factories import make_samples
 
@@ -58,6 +62,30 @@ def test_text_example_is_the_conversation_without_its_video(world, mode):
         assert tok.convert_tokens_to_ids("<|video_pad|>") not in ids
         assert prompt_text(s, mode) in tok.decode(ids)
         assert tok.decode([t for t in labels if t != IGNORE]) == target_text(s, mode) + "<|im_end|>"
+
+
+def test_history_dropout_empties_a_seeded_share_of_the_histories():
+    ids = [f"sample-{i}" for i in range(4000)]
+    dropped = {i for i in ids if drops_history(i, 0.1, seed=0)}
+    assert 0.09 < len(dropped) / len(ids) < 0.11
+    assert dropped == {i for i in ids if drops_history(i, 0.1, seed=0)}  # the same on every pass and resume
+    assert dropped != {i for i in ids if drops_history(i, 0.1, seed=1)}  # the seed draws another share
+    assert not any(drops_history(i, 0.0, seed=0) for i in ids)  # 0 = the paper's prompts
+
+
+def test_a_dropped_sample_keeps_everything_but_its_history(world):
+    root, samples, base = world
+    _, processor = load_policy(base)
+    out = with_history_dropout(samples, 0.5, seed=0)
+    dropped = [drops_history(s.sample_id, 0.5, seed=0) for s in samples]
+    assert any(dropped) and not all(dropped)  # the fixture's ids give both kinds
+    for s, o, d in zip(samples, out, dropped, strict=True):
+        assert o.history == (() if d else s.history)
+        assert dataclasses.replace(o, history=s.history) == s
+        if d:  # the prompt the no_history ablation trains and is evaluated on
+            assert "historical trajectory of the ego vehicle is []." in processor.tokenizer.decode(
+                text_example(processor, o, "fast")[0]
+            )
 
 
 def test_text_warmup_lowers_the_answer_loss_deterministically(world):
