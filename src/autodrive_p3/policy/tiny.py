@@ -24,7 +24,6 @@ Example:
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -189,60 +188,6 @@ def tiny_config(cfg: TinyModelConfig, tokenizer: PreTrainedTokenizerFast) -> Qwe
         vision_end_token_id=ids("<|vision_end|>"),
         tie_word_embeddings=False,
     )
-
-
-# Number-token embeddings with numeric structure (``model.tiny.number_scale`` > 0): a stand-in for what a pretrained
-# LLM's number tokens already carry. Pretrained LLMs' number embeddings hold Fourier features of the value (periods
-# 2, 5, 10, ...), which their addition circuits read; models trained from scratch without them learn arithmetic far
-# worse (Zhou et al., "Pre-trained Large Language Models Use Fourier Features to Compute Addition", NeurIPS 2024).
-# Every token that is 1-3 digits gets, in a random 36-dimensional subspace, cos / sin of its value as an integer part
-# (periods _INT_PERIODS) and as a fraction part ("5" = .5, "05" = .05: periods _FRACTION_PERIODS), the integer
-# value / 1000 and its digit count, both in the input embedding and in the output head (so a near miss in value
-# is a near miss in logit too). docs/demo.md measures it.
-_INT_PERIODS = (1000, 500, 200, 100, 50, 20, 10, 5, 2)
-_FRACTION_PERIODS = (2.0, 1.0, 0.5, 0.2, 0.1, 0.05, 0.02)
-
-
-def _number_features(digits: str) -> list[float]:
-    value, fraction = int(digits), int(digits) / 10 ** len(digits)
-    out = [value / 1000.0]
-    for p in _INT_PERIODS:
-        out += [math.cos(2 * math.pi * value / p), math.sin(2 * math.pi * value / p)]
-    for q in _FRACTION_PERIODS:
-        out += [math.cos(2 * math.pi * fraction / q), math.sin(2 * math.pi * fraction / q)]
-    return out + [float(len(digits) == k) for k in (1, 2, 3)]
-
-
-def number_tokens(tokenizer) -> dict[int, str]:
-    """Token id -> digits, for every vocabulary token that decodes to a run of 1-3 digits."""
-    out = {}
-    for token, i in tokenizer.get_vocab().items():
-        text = tokenizer.convert_tokens_to_string([token])
-        if 1 <= len(text) <= 3 and text.isascii() and text.isdigit():
-            out[i] = text
-    return dict(sorted(out.items()))
-
-
-def fourier_number_embeddings(model, tokenizer, scale: float, seed: int = 0) -> int:
-    """Give the number tokens' input and output embeddings Fourier features of their value (see above), in place.
-
-    Each such row becomes ``scale`` x (the mean row norm) x its unit feature vector in a seeded random subspace,
-    plus 0.3 x its random row (tokens stay apart where features coincide). Returns how many tokens it set.
-    """
-    ids = number_tokens(tokenizer)
-    if not ids:
-        return 0
-    feats = torch.tensor([_number_features(d) for d in ids.values()])
-    feats = feats / feats.norm(dim=1, keepdim=True)
-    index = torch.tensor(list(ids))
-    with torch.no_grad():
-        for weight in (model.get_input_embeddings().weight, model.get_output_embeddings().weight):
-            basis, _ = torch.linalg.qr(
-                torch.randn(weight.shape[1], feats.shape[1], generator=torch.Generator().manual_seed(seed))
-            )
-            structured = (feats @ basis.T) * weight.norm(dim=1).mean() * scale
-            weight[index] = structured.to(weight.dtype) + 0.3 * weight[index]
-    return len(ids)
 
 
 def build_tiny(

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 
 import pytest
@@ -10,15 +9,7 @@ import torch
 
 from autodrive_p3.config import load_params
 from autodrive_p3.policy.model import ModelFolderError, check_model_folder, link_model_folder, load_policy
-from autodrive_p3.policy.tiny import (
-    CHAT_TEMPLATE,
-    SPECIAL_TOKENS,
-    build_tiny,
-    fourier_number_embeddings,
-    number_tokens,
-    save_tiny,
-    train_tokenizer,
-)
+from autodrive_p3.policy.tiny import CHAT_TEMPLATE, SPECIAL_TOKENS, save_tiny, train_tokenizer
 
 TEXTS = ["You are an expert driving assistant. <answer_planning>[[0.1, 2.3], [0.2, 4.6]]</answer_planning>"] * 20
 
@@ -138,24 +129,3 @@ def test_tokenizer_training_is_deterministic():
 def test_digits_per_token_sets_how_numbers_split(digits, tokens):
     tok = train_tokenizer(["-22.01 -13.5 7.25"] * 4, vocab_size=400, min_frequency=1, digits_per_token=digits)
     assert tok.convert_ids_to_tokens(tok("-22.01").input_ids) == tokens
-
-
-def test_fourier_number_embeddings_give_number_tokens_the_structure_of_their_value():
-    """Near values get near rows (in the input embedding and the output head); other tokens are untouched."""
-    texts = [f"speed {v / 100:.2f} at [[{v % 50}.{v % 97:02d}, 1.{v % 9}]]" for v in range(0, 2000, 7)]
-    model, processor = build_tiny(texts, dataclasses.replace(load_params().model.tiny, vocab_size=1500), seed=0)
-    tok = processor.tokenizer
-    weights = (model.get_input_embeddings().weight, model.get_output_embeddings().weight)
-    before = [w.detach().clone() for w in weights]
-    ids = number_tokens(tok)
-    assert {"7", "8", "40", "05"} <= set(ids.values()) and all(d.isdigit() for d in ids.values())
-    assert fourier_number_embeddings(model, tok, scale=3.0) == len(ids)
-    by_digits = {d: i for i, d in ids.items()}
-    others = torch.tensor([i for i in range(len(tok)) if i not in ids])
-    for w, old in zip(weights, before, strict=True):
-        w = w.detach()
-        assert torch.equal(w[others], old[others])  # the rest of the vocabulary keeps its random rows
-        row = {d: torch.nn.functional.normalize(w[i], dim=0) for d, i in by_digits.items()}
-        assert float(row["7"] @ row["8"]) > float(row["7"] @ row["40"]) + 0.2  # value structure...
-        random_rows = {d: torch.nn.functional.normalize(old[i], dim=0) for d, i in by_digits.items()}
-        assert abs(float(random_rows["7"] @ random_rows["8"])) < 0.4  # ...that random rows do not have
