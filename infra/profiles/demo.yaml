@@ -18,8 +18,8 @@ build_data:
   workers: 2
   val_fraction: 0.1         # of the train scenes / logs: ~6 nuScenes scenes and ~4 NAVSIM logs for validation
 sft:
-  history_dropout: 0.1      # a tenth of the train samples without their history: the no_history ablation's prompt
-                            #   (it shares this SFT; without it its answers did not parse: docs/demo.md)
+  history_dropout: 0.05     # a twentieth of the train samples without their history: the no_history ablation's prompt
+                            #   (it shares this SFT; without any its answers did not parse; 0.1 cost NAVSIM: docs/demo.md)
   text_warmup:
     steps: 1500
     batch_size: 16

@@ -125,7 +125,7 @@ sft:
   register: true          # register the final folder as a version of tracking.registered_model
   history_dropout: 0.0    # share of train samples shown with an empty history ("[]"), the same ones in the warm-up
                           #   and SFT (a seeded hash of the sample id); > 0 lets this one SFT serve GRPO's no_history
-                          #   ablation, whose prompts have none (demo: 0.1; docs/demo.md). 0 = the paper's prompts
+                          #   ablation, whose prompts have none (demo: 0.05; docs/demo.md). 0 = the paper's prompts
   text_warmup:            # text-only LM steps on the train prompts (video left out) + answers before SFT, so the
     steps: 300            #   random tiny model learns the answer grammar (0 = off; paper profile: 0, Qwen writes JSON)
     batch_size: 8
