@@ -17,7 +17,6 @@ prompt).
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import math
 import random
 import time
@@ -120,7 +119,7 @@ def evaluate(model, proc, val, max_new: int, no_history: bool = False) -> dict:
     res = {}
     benchmarks = [(src, src, val) for src in ("nuscenes", "navsim")]
     if no_history:
-        bare = [dataclasses.replace(s, history=()) for s in val]
+        bare = [s.without_history() for s in val]
         benchmarks += [(f"{src}/no_history", src, bare) for src in ("nuscenes", "navsim")]
     for name, src, samples in benchmarks:
         vs = [s for s in samples if s.source == src]

@@ -187,10 +187,8 @@ def main(params: Params, variant: str | None = None) -> dict[str, float]:
             row = curve_row(entry, [f.__name__ for f in funcs])
             if "reward/total" in row:
                 rows.append({"step": entry["step"], **row, "collapsed": float(detector.update(entry["step"], row))})
-        # Held-out rewards measured during training (eval_strategy: steps) are curve points; the step-0 one
-        # ("before") and a separate final pass ("after", logged once training ended) are only before/* and after/*.
-        evals = [e for e in history if "eval_reward" in e]
-        evals = evals if final is not None else evals[:-1]
+        # Held-out rewards measured during training (eval_strategy: steps; `evals`, read before a separate "after"
+        # pass was logged) are curve points; the step-0 one ("before") is only before/*.
         by_step = {r["step"]: r for r in rows}
         for e in evals:
             if e["step"] > 0:

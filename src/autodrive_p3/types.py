@@ -18,7 +18,7 @@ Example:
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any, Literal
 
 SCHEMA_VERSION = "p3-sample/1"
@@ -142,6 +142,11 @@ class Sample:
         object.__setattr__(self, "future_heading", tuple(float(v) for v in self.future_heading))
         if self.future_heading and len(self.future_heading) != len(self.future):
             raise ValueError(f"future_heading: expected {len(self.future)} values, got {len(self.future_heading)}")
+
+    def without_history(self) -> Sample:
+        """This sample with an empty history trajectory: the prompt of the no_history ablation ("... is []."), which
+        GRPO trains on, evaluation and the closed loop answer, and SFT's ``history_dropout`` shows."""
+        return replace(self, history=())
 
     def to_row(self) -> dict[str, Any]:
         """A plain dict of lists and scalars (Parquet / HF datasets / TRL reward columns)."""

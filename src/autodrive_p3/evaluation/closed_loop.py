@@ -365,7 +365,7 @@ def drive(policy, name: str, params: Params, mode: str, history: bool = True, fr
         live = [ep for ep in episodes if ep.wants_decision]
         samples = [ep.sample(name, plan) for ep, plan in zip(live, expert_plans(live), strict=True)]
         if not history:
-            samples = [dataclasses.replace(s, history=()) for s in samples]
+            samples = [s.without_history() for s in samples]
         sim_s += time.perf_counter() - t0
         if not live:
             break

@@ -183,7 +183,7 @@ def answer(policy, samples: list[Sample], mode: str, history: bool, desc: str) -
     bar (quiet under CI or without a terminal)."""
     from autodrive_p3.progress import bar
 
-    shown = samples if history else [dataclasses.replace(s, history=()) for s in samples]
+    shown = samples if history else [s.without_history() for s in samples]
     with bar(desc, len(shown), "answer") as b:
         return policy.generate(shown, mode, progress=b.update)
 

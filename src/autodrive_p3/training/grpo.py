@@ -536,7 +536,7 @@ def grpo_rows(
     """
     rows = []
     for s in samples:
-        shown = s if history else dataclasses.replace(s, history=())
+        shown = s if history else s.without_history()
         prompt = messages(shown, mode)
         row = {**s.to_row(), "prompt": prompt}
         if not video:

@@ -28,7 +28,6 @@ on every rank and across resumes.
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
 import math
@@ -135,7 +134,7 @@ def drops_history(sample_id: str, fraction: float, seed: int) -> bool:
 
 def with_history_dropout(samples: list[Sample], fraction: float, seed: int) -> list[Sample]:
     """``samples`` with the history emptied where :func:`drops_history` says so (the order and ids unchanged)."""
-    return [dataclasses.replace(s, history=()) if drops_history(s.sample_id, fraction, seed) else s for s in samples]
+    return [s.without_history() if drops_history(s.sample_id, fraction, seed) else s for s in samples]
 
 
 def text_example(processor, sample: Sample, mode: Mode) -> tuple[list[int], list[int]]:
